@@ -6,6 +6,8 @@ Nothing read from a file is executed: a rebuilt object's class must be a subclas
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 import importlib
 
@@ -40,8 +42,29 @@ class RecordsInit:
                 "kwargs": {k: plain(v) for k, v in kwargs.items()}}
 
 
+# Wall references: while a simulation's configuration is stored or rebuilt, a wall that an
+# object refers to (a servo's piston, a drum's rotating cylinder) is stored as its index in
+# ``sim.walls`` ({"__wall__": k}) and rebuilt as that very wall, not as a detached copy.
+_WALLS = contextvars.ContextVar("pydpm_wall_references", default=None)
+
+
+@contextlib.contextmanager
+def wall_references(walls):
+    """Within the block, ``plain`` stores members of ``walls`` by index and ``unplain``
+    resolves {"__wall__": k} to ``walls[k]``."""
+    walls = list(walls)
+    token = _WALLS.set((walls, {id(w): k for k, w in enumerate(walls)}))
+    try:
+        yield
+    finally:
+        _WALLS.reset(token)
+
+
 def plain(v):
     """A JSON-friendly copy of v (arrays to lists, species to names); error for the rest."""
+    ctx = _WALLS.get()
+    if ctx is not None and id(v) in ctx[1] and ctx[0][ctx[1][id(v)]] is v:
+        return {"__wall__": ctx[1][id(v)]}
     if v is None or isinstance(v, (bool, int, float, str)):
         return v
     if isinstance(v, (np.integer,)):
@@ -71,6 +94,13 @@ def unplain(v):
             return np.array(v["__array__"], dtype=np.dtype(v["dtype"]))
         if "__object__" in v:
             return build(v["__object__"])
+        if "__wall__" in v:
+            ctx = _WALLS.get()
+            k = v["__wall__"]
+            if ctx is None or not isinstance(k, int) or not 0 <= k < len(ctx[0]):
+                raise RestartError(f"wall reference {k!r}: no such wall "
+                                   f"({0 if ctx is None else len(ctx[0])} walls)")
+            return ctx[0][k]
         return {k: unplain(x) for k, x in v.items()}
     return v
 

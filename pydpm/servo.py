@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from . import _validation as V
+from ._record import RecordsInit
 from .errors import ConfigurationError
 from .wallbase import MOTION_VELOCITY, Wall
 
@@ -50,8 +51,9 @@ def _finite_positive(name, value):
     return v
 
 
-class _Servo:
-    """Shared part: wall, axis, gain, speed limit, trigger, history."""
+class _Servo(RecordsInit):
+    """Shared part: wall, axis, gain, speed limit, trigger, history. Stored in restart files
+    as data (the wall by its index in ``sim.walls``), its history with it."""
 
     def __init__(self, wall, target, axis, gain, max_speed, every_steps, every, what):
         if not isinstance(wall, Wall):
@@ -116,6 +118,15 @@ class _Servo:
             w.velocity[...] = v
         else:
             w.set_velocity(v, np.array(w.angular_velocity, copy=True))
+
+    def state(self) -> dict:
+        """The controller's history, as plain data (restart files)."""
+        return {"times": list(self.times), "measured": list(self.measured),
+                "speeds": list(self.speeds), "positions": list(self.positions)}
+
+    def set_state(self, st) -> None:
+        for key in ("times", "measured", "speeds", "positions"):
+            setattr(self, key, [float(x) for x in st.get(key, [])])
 
     def history(self) -> dict:
         """Times (s), measurements, speeds along axis (m/s), wall position along axis (m)."""

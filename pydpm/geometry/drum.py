@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from .. import _validation as V
+from .._record import RecordsInit
 from ..boundaries import CylinderRegion, InsertionBoundary, collision_dt
 from ..distributions import make_distribution
 from ..errors import ConfigurationError
@@ -23,11 +24,12 @@ from ..walls import AxisymmetricIntersectionOfWalls
 __all__ = ["AngularVelocityRamp", "RotatingDrum"]
 
 
-class AngularVelocityRamp:
+class AngularVelocityRamp(RecordsInit):
     """Boundary that sets ``wall.set_velocity(angular_velocity=omega(t) * axis)`` for each
     of ``walls``, with omega rising linearly from ``omega0`` at ``t0`` to ``omega1`` at ``t1``
     (rad/s, s), constant outside [t0, t1]. Each change recompiles the walls (a candidate
-    rebuild; contact history is kept), hence the coarse default trigger (0.01 s)."""
+    rebuild; contact history is kept), hence the coarse default trigger (0.01 s). Stored in
+    restart files as data (the walls by their index in ``sim.walls``)."""
 
     def __init__(self, walls, axis, omega1, omega0=0.0, t0=0.0, t1=None, every=0.01,
                  every_steps=None):
@@ -52,6 +54,12 @@ class AngularVelocityRamp:
         if t >= self.t1:
             return self.omega1
         return self.omega0 + (t - self.t0) / (self.t1 - self.t0) * (self.omega1 - self.omega0)
+
+    def state(self) -> dict:
+        return {"last": self._last}
+
+    def set_state(self, st) -> None:
+        self._last = None if st.get("last") is None else float(st["last"])
 
     def apply(self, sim):
         w = self.omega(sim.time)

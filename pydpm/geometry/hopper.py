@@ -32,34 +32,46 @@ from ..boundaries import (
     collision_dt,
 )
 from ..distributions import make_distribution
-from ..errors import ConfigurationError
+from .._record import RecordsInit
+from ..errors import ConfigurationError, RestartError
 from ..wallbase import InfinitePlane, rotation_matrix
 from ..walls import AxisymmetricIntersectionOfWalls, IntersectionOfWalls
 
 __all__ = ["Hopper"]
 
 
-class _ShutterMotion:
+class _ShutterMotion(RecordsInit):
     """Slides the shutter sideways (along ``direction``) at ``speed`` until it has moved
-    ``travel``, then stops it (a moving wall forces frequent candidate rebuilds)."""
+    ``travel``, then stops it (a moving wall forces frequent candidate rebuilds). Stored in
+    restart files as data (the shutter by its index in ``sim.walls``)."""
 
     every_steps = 20
 
     def __init__(self, wall, direction, speed, travel):
         self.wall, self.direction, self.speed, self.travel = wall, direction, speed, travel
         self.start = np.array(wall.position, copy=True)
-        self.state = "closed"
+        self.phase = "closed"
 
     def open(self):
         self.start = np.array(self.wall.position, copy=True)
         self.wall.set_velocity(self.speed * self.direction)
-        self.state = "opening"
+        self.phase = "opening"
+
+    def state(self) -> dict:
+        return {"start": [float(x) for x in self.start], "phase": self.phase}
+
+    def set_state(self, st) -> None:
+        if st.get("phase") not in ("closed", "opening", "open"):
+            raise RestartError(f"shutter phase: 'closed', 'opening' or 'open', got "
+                               f"{st.get('phase')!r}")
+        self.start = np.array(st["start"], float)
+        self.phase = st["phase"]
 
     def apply(self, sim):
-        if self.state == "opening" and \
+        if self.phase == "opening" and \
                 (self.wall.position - self.start) @ self.direction >= self.travel:
             self.wall.set_velocity((0.0, 0.0, 0.0))
-            self.state = "open"
+            self.phase = "open"
 
 
 class Hopper:
@@ -268,13 +280,13 @@ class Hopper:
         ``"slide"`` slides it sideways at 1 m/s and stops it clear of the orifice (a moving
         wall: frequent candidate rebuilds while it moves)."""
         mode = V.choice("mode", mode, {"remove", "slide"})
-        if self.shutter is None or self._motion.state != "closed":
+        if self.shutter is None or self._motion.phase != "closed":
             return
         if mode == "slide":
             self._motion.open()
             return
         sim.remove_wall(self.shutter)
-        self._motion.state = "open"
+        self._motion.phase = "open"
         if self._motion in sim.boundaries:
             sim.boundaries.remove(self._motion)
 

@@ -48,7 +48,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from .._record import RecordsInit, build, plain
+from .._record import RecordsInit, build, plain, wall_references
 from ..errors import ConfigurationError, PydpmWarning, RestartError, UnstableTimeStepWarning
 from .snapshot import Writer
 
@@ -294,17 +294,18 @@ def save_restart(sim, path) -> Path:
         bufs = {key: P[key] for key in _PARTICLE_BUFFERS}
         n = len(P["id"])
     writers = []
-    for w in sim.writers:
-        entry = _object_entry(w, "writer")
-        if "config" in entry:
-            entry["trigger"] = _trigger_state(sim, w, entry.get("state"))
-        writers.append(entry)
     boundaries = []
-    for b in sim.boundaries:
-        entry = _object_entry(b, "boundary")
-        if "config" in entry:
-            entry["trigger"] = _trigger_state(sim, b, None)
-        boundaries.append(entry)
+    with wall_references(sim.walls):
+        for w in sim.writers:
+            entry = _object_entry(w, "writer")
+            if "config" in entry:
+                entry["trigger"] = _trigger_state(sim, w, entry.get("state"))
+            writers.append(entry)
+        for b in sim.boundaries:
+            entry = _object_entry(b, "boundary")
+            if "config" in entry:
+                entry["trigger"] = _trigger_state(sim, b, None)
+            boundaries.append(entry)
     wall_cfg = []
     for w in sim.walls:
         if not isinstance(w, RecordsInit):
@@ -686,15 +687,16 @@ def load_restart(path, **overrides):
         if isinstance(w, Restart):
             w._attach(sim)
         sim.writers.append(w)
-    for entry in d["boundaries"]:
-        if "skipped" in entry:
-            skipped.append(entry["skipped"])
-            continue
-        b = build(entry["config"])
-        if "state" in entry and hasattr(b, "set_state"):
-            b.set_state(entry["state"])
-        _restore_trigger(b, entry.get("trigger"))
-        sim.boundaries.append(b)
+    with wall_references(sim.walls):
+        for entry in d["boundaries"]:
+            if "skipped" in entry:
+                skipped.append(entry["skipped"])
+                continue
+            b = build(entry["config"])
+            if "state" in entry and hasattr(b, "set_state"):
+                b.set_state(entry["state"])
+            _restore_trigger(b, entry.get("trigger"))
+            sim.boundaries.append(b)
     ncb = int(s.get("n_callbacks", 0))
     if skipped or ncb:
         warnings.warn(f"{path}: not restored (code, not data): "
