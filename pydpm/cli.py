@@ -13,7 +13,8 @@
 
 ``--set`` keys (validated by the same rules as the Python API, see
 :func:`pydpm.io.restart.apply_overrides`): ``dt`` (s), ``gravity`` (``gx,gy,gz``),
-``max_overlap``, ``skin`` (m), ``name`` and ``species.A.B.PARAMETER`` for any parameter of the
+``max_overlap``, ``skin`` (m), ``name``, ``detection`` (``HGrid``, ``LinkedCell`` or
+``BruteForce``, default settings) and ``species.A.B.PARAMETER`` for any parameter of the
 pair's law parts (``SpeciesMatrix.update``), plus ``species.A.B.restitution``: for a linear
 (``LinearViscoelastic``) pair, stiffness and dissipation are recomputed with
 ``LinearViscoelastic.from_collision`` keeping the pair's current collision time, with the mass of
@@ -39,7 +40,7 @@ _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 _INT = re.compile(r"[+-]?\d+")
 _SPECIAL = {"inf": float("inf"), "+inf": float("inf"), "-inf": float("-inf")}
 TOP_KEYS = {"dt": "number", "gravity": "vector", "max_overlap": "number", "skin": "number",
-            "name": "string"}
+            "name": "string", "detection": "string"}
 
 
 class CLIError(Exception):

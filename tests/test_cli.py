@@ -72,7 +72,7 @@ def test_parse_settings():
 
 
 @pytest.mark.parametrize("item,msg", [
-    ("timestep=1e-5", "unknown key; valid keys are dt, gravity, max_overlap, skin, name, "
+    ("timestep=1e-5", "unknown key; valid keys are dt, gravity, max_overlap, skin, name, detection, "
                       "species.<A>.<B>.<parameter> (species: glass, steel)"),
     ("dt", "expected KEY=VALUE"),
     ("dt=abc", "expected a number, got 'abc'"),

@@ -2,6 +2,7 @@
 hopper's sliding shutter) as data, the wall by its index in ``sim.walls``: the continued run
 matches the uninterrupted one bit for bit, and the rebuilt boundary drives the rebuilt wall,
 not a detached copy."""
+import shutil
 import sys
 import warnings
 from pathlib import Path
@@ -30,9 +31,11 @@ def _continue(make, steps, split, tmp_path):
     b = make()
     b.writers.append(Restart(tmp_path / "wr", every_steps=10 ** 7))
     b.run(steps=split, progress=False)
+    # the continued run's own Restart writer overwrites wr.restart: keep the split point
+    shutil.copyfile(tmp_path / "wr.restart", tmp_path / "split.restart")
     with warnings.catch_warnings():
         warnings.simplefilter("error", PydpmWarning)   # nothing may be left out
-        c = load_restart(tmp_path / "wr.restart")
+        c = load_restart(tmp_path / "split.restart")
     c.run(steps=steps - split, progress=False)
     return a, c
 
@@ -113,3 +116,28 @@ def test_hopper_shutter_motion_round_trip():
     assert np.array_equal(m2.start, m.start) and m2.travel == 0.05
     with pytest.raises(RestartError, match="shutter phase"):
         m2.set_state({"start": [0, 0, 0], "phase": "ajar"})
+
+
+def test_detection_override_continues_to_round_off(tmp_path):
+    """``load_restart(detection=...)`` (and ``--set detection=LinkedCell``) swaps the
+    detector: the candidate lists are rebuilt, the history is kept, the run continues to
+    round-off of the uninterrupted one."""
+    from pydpm.cli import parse_settings
+    from pydpm.detection import LinkedCell
+    from pydpm.errors import ConfigurationError
+    a, _ = _continue(_drum, 800, 400, tmp_path)
+    for value in (LinkedCell(), parse_settings(["detection=LinkedCell"])["detection"]):
+        c = load_restart(tmp_path / "split.restart", detection=value)
+        assert isinstance(c.detection, LinkedCell)
+        c.run(steps=400, progress=False)
+        assert c.engine.rebuilds >= 1
+        ia, ic = np.argsort(a.particles.id), np.argsort(c.particles.id)
+        assert np.array_equal(a.particles.id[ia], c.particles.id[ic])
+        xa, xc = a.particles.position[ia], c.particles.position[ic]
+        va, vc = a.particles.velocity[ia], c.particles.velocity[ic]
+        assert np.abs(xc - xa).max() < 1e-12 * np.abs(xa).max()
+        assert np.abs(vc - va).max() < 1e-9 * np.abs(va).max()
+    with pytest.raises(ConfigurationError, match="detection: one of HGrid, LinkedCell"):
+        load_restart(tmp_path / "split.restart", detection="octree")
+    with pytest.raises(ConfigurationError, match="detection: expected a detector"):
+        load_restart(tmp_path / "split.restart", detection=3)

@@ -764,7 +764,7 @@ def _record_due_contacts(sim):
 
 # ============================================================================ changes
 
-OVERRIDE_KEYS = ("dt", "gravity", "max_overlap", "skin", "name", "species")
+OVERRIDE_KEYS = ("dt", "gravity", "max_overlap", "skin", "name", "detection", "species")
 
 
 def _lightest_mass(sim, s):
@@ -807,11 +807,14 @@ def set_restitution(sim, a, b, e):
 def apply_overrides(sim, overrides: dict) -> None:
     """Apply changes to a loaded simulation, validated by the Python API's rules.
 
-    Keys: ``dt``, ``gravity``, ``max_overlap``, ``skin``, ``name``, and ``species`` =
+    Keys: ``dt``, ``gravity``, ``max_overlap``, ``skin``, ``name``, ``detection`` (a detector
+    object, or the name of one of ``_DETECTORS`` for its default settings; the candidate lists
+    are rebuilt, contact history is kept, results agree to round-off), and ``species`` =
     ``{(a, b): {parameter: value}}`` (``SpeciesMatrix.update``; ``restitution`` via
     :func:`set_restitution`). Unknown keys raise ConfigurationError listing the valid ones.
     """
     from .. import _validation as V
+    from .. import detection
     for key, value in overrides.items():
         if key not in OVERRIDE_KEYS:
             raise ConfigurationError(f"{key}: unknown setting; valid ones are "
@@ -833,6 +836,17 @@ def apply_overrides(sim, overrides: dict) -> None:
             if not isinstance(value, str) or not value:
                 raise ConfigurationError(f"name: expected a non-empty string, got {value!r}")
             sim.name = value
+        elif key == "detection":
+            if isinstance(value, str):
+                if value not in _DETECTORS:
+                    raise ConfigurationError(f"detection: one of {', '.join(_DETECTORS)}, "
+                                             f"got {value!r}")
+                value = getattr(detection, value)()
+            elif not isinstance(value, tuple(getattr(detection, k) for k in _DETECTORS)):
+                raise ConfigurationError(f"detection: expected a detector "
+                                         f"({', '.join(_DETECTORS)}), got {value!r}")
+            sim.detection = value
+            sim.engine.set_detector(value)
         else:
             if not isinstance(value, dict):
                 raise ConfigurationError("species: expected {(A, B): {parameter: value}}")
