@@ -7,6 +7,8 @@ total-volume and mass-rate insertion), computed by quadrature or Monte Carlo onc
 * :class:`Mono` -- one radius;
 * :class:`UniformRadius` -- radius uniform in [r_min, r_max] (number-weighted);
 * :class:`UniformVolume` -- particle volume uniform in [V(r_min), V(r_max)];
+* :class:`PowerLaw` -- number density ~ r^exponent (``-3``: equal volume in every radius
+  interval, i.e. a size distribution uniform by volume);
 * :class:`Normal` -- normal in radius, truncated to [r_min, r_max] (default mean +- 3 std);
 * :class:`LogNormal` -- log-normal in radius with median ``median`` and log-std ``sigma``,
   truncated to [r_min, r_max] (default median exp(+-3 sigma));
@@ -16,6 +18,8 @@ total-volume and mass-rate insertion), computed by quadrature or Monte Carlo onc
 :class:`UniformRadius` and passes distributions through.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -28,6 +32,7 @@ __all__ = [
     "LogNormal",
     "Mono",
     "Normal",
+    "PowerLaw",
     "SizeDistribution",
     "Table",
     "UniformRadius",
@@ -116,6 +121,47 @@ class UniformVolume(SizeDistribution):
 
     def mean_volume(self):
         return float(0.5 * (_sphere_volume(self.r_min) + _sphere_volume(self.r_max)))
+
+
+def _moment(lo, hi, k):
+    """Integral of r^k over [lo, hi]."""
+    if k == -1:
+        return math.log(hi / lo)
+    return (hi ** (k + 1) - lo ** (k + 1)) / (k + 1)
+
+
+class PowerLaw(SizeDistribution):
+    """Number density of radii ~ r**exponent on [r_min, r_max] (m), sampled exactly by the
+    inverse of its distribution function.
+
+    ``exponent = -3`` puts the same total volume into every radius interval of equal width
+    (a particle size distribution that is uniform by volume, q3 = const: most particles are
+    small); ``0`` is :class:`UniformRadius`; ``2`` is :class:`UniformVolume` (uniform particle
+    volume: most particles are large)."""
+
+    def __init__(self, r_min, r_max, exponent=-3.0):
+        self.r_min, self.r_max = _bounds(r_min, r_max)
+        self.exponent = V.real("exponent", exponent)
+
+    def sample(self, rng, n):
+        u = rng.random(int(n))
+        lo, hi, a = self.r_min, self.r_max, self.exponent
+        if hi == lo:
+            return np.full(int(n), lo)
+        if a == -1.0:
+            return lo * (hi / lo) ** u
+        b = a + 1.0
+        return np.clip((lo ** b + u * (hi ** b - lo ** b)) ** (1.0 / b), lo, hi)
+
+    def mean_volume(self):
+        lo, hi, a = self.r_min, self.r_max, self.exponent
+        if hi == lo:
+            return float(_sphere_volume(lo))
+        return float(4.0 / 3.0 * math.pi * _moment(lo, hi, a + 3) / _moment(lo, hi, a))
+
+    def __repr__(self):
+        return (f"PowerLaw(r_min={self.r_min:g}, r_max={self.r_max:g}, "
+                f"exponent={self.exponent:g})")
 
 
 class _Truncated(SizeDistribution):

@@ -131,7 +131,9 @@ def test_shifted_periodic_domain_same_dynamics(periodic):
 # ------------------------------------------------------------------------------ distributions
 @pytest.mark.parametrize("dist", [D.Mono(1e-3), D.UniformRadius(1e-3, 2e-3),
                                   D.UniformVolume(1e-3, 2e-3), D.Normal(1.5e-3, 1e-4),
-                                  D.LogNormal(1.5e-3, 0.1), D.Table([1e-3, 2e-3], [0.3, 0.7])])
+                                  D.LogNormal(1.5e-3, 0.1), D.Table([1e-3, 2e-3], [0.3, 0.7]),
+                                  D.PowerLaw(1e-3, 2e-3), D.PowerLaw(1e-3, 2e-3, -1),
+                                  D.PowerLaw(1e-3, 2e-3, 2.0)])
 def test_distributions_in_bounds_and_mean_volume(dist):
     r = dist.sample(np.random.default_rng(1), 50_000)
     assert r.min() >= dist.r_min - 1e-15 and r.max() <= dist.r_max + 1e-15
@@ -144,6 +146,19 @@ def test_uniform_volume_is_uniform_in_volume():
     v = r ** 3
     h, _ = np.histogram(v, bins=10, range=(1e-9, 8e-9))
     assert h.min() > 0.9 * h.mean()
+
+
+def test_power_law_minus_three_is_uniform_by_volume():
+    """exponent -3: every radius interval of equal width holds the same total volume (1:10,
+    ten bins: within 4 %); exponent 2 is UniformVolume's distribution."""
+    r = D.PowerLaw(1e-4, 1e-3, -3).sample(np.random.default_rng(3), 4_000_000)
+    vol, _ = np.histogram(r, bins=10, range=(1e-4, 1e-3), weights=r ** 3)
+    assert np.abs(vol / vol.mean() - 1).max() < 0.04   # ~8,000 beads in the top bin: 1 % noise
+    a = np.sort(D.PowerLaw(1e-3, 2e-3, 2.0).sample(np.random.default_rng(4), 100_000))
+    b = np.sort(D.UniformVolume(1e-3, 2e-3).sample(np.random.default_rng(5), 100_000))
+    assert np.abs(a - b).max() < 2e-5
+    with pytest.raises(ConfigurationError, match="exponent"):
+        D.PowerLaw(1e-3, 2e-3, float("nan"))
 
 
 def test_table_by_volume():
