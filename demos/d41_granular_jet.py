@@ -71,10 +71,12 @@ FULL_MODE_RUNTIME = ("1307 s (21.8 min), measured 2026-12-13 on the shared 2-cor
 D = 2e-3            # bead diameter (m)
 G = 9.81
 
-FULL = dict(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
+FULL = dict(angle=16.0, length=64, width=40, x_jet=14, r_jet=3.5, w0=1.25,
             t_end=1.5, t_avg=0.5, every=0.1)
 REDUCED = dict(angle=20.0, length=40, width=30, x_jet=16, r_jet=3.0, w0=1.5,
                t_end=0.6, t_avg=0.1, every=0.05)
+TEST = dict(angle=16.0, length=40, width=26, x_jet=10, r_jet=3.0, w0=1.0,
+            t_end=0.6, t_avg=0.25, every=0.1)
 SMOKE = dict(angle=20.0, length=16, width=12, x_jet=6, r_jet=2.0, w0=1.0,
              t_end=0.03, t_avg=0.015, every=0.015)
 
@@ -142,7 +144,7 @@ class LatticeJet:
 
 
 def build(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
-          tc=5e-4, e=0.8, mu=0.5, steps_per_tc=25, seed=11, **_):
+          tc=5e-4, e=0.8, mu=0.5, steps_per_tc=25, seed=11, base_d=1.0, h_jet=12.0, **_):
     """Inclined rough plane with a jet. Lengths in bead diameters, ``w0`` (m/s) the speed of
     the jet along the lab vertical at insertion (12 d above the plane). Returns
     (sim, chute, jet, side deletion, info)."""
@@ -156,7 +158,7 @@ def build(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
     L, W = length * D, width * D
     sizes = UniformRadius(0.95 * r, 1.05 * r)
     chute = geometry.Chute(angle, L, W, sizes, "glass", base="disordered",
-                           periodic_flow=False, periodic_width=False, height=20 * D,
+                           base_radius=0.5 * base_d * D, periodic_flow=False, periodic_width=False, height=20 * D,
                            seed=seed).install(sim)
     zt = chute.base_top()
     th = math.radians(angle)
@@ -167,7 +169,7 @@ def build(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
     # 12 d above the impact point (along the lab vertical), moving at w0 along it: solid
     # fraction ~0.5, as a jet leaving a nozzle. (pydpm's InsertionBoundary places beads by
     # random sequential insertion and saturates near 0.25 in a moving column: too dilute.)
-    jet = LatticeJet(sim, xi - 12 * D / math.cos(th) * down, down, r_jet * D, w0, sizes,
+    jet = LatticeJet(sim, xi - h_jet * D / math.cos(th) * down, down, r_jet * D, w0, sizes,
                      "glass", seed=seed + 1)
     sim.every(jet, every=jet.period)
     # remove beads just before they touch the side walls (an open plane, not a channel)
@@ -176,6 +178,7 @@ def build(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
                              every_steps=100)
     sim.boundaries.append(sides)
     info = dict(angle=angle, length=length, width=width, x_jet=x_jet, r_jet=r_jet, w0=w0,
+                base_d=base_d,
                 fraction=jet.fraction, rate=jet.rate, mass_rate=jet.rate * glass.mass(r),
                 impact=xi, base_top=zt, n_base=int((sim.particles.fixed != 0).sum()),
                 tc=tc, e=e, mu=mu)
@@ -256,28 +259,57 @@ def centreline(fields_xy, y, yc, band):
             return np.nanmean(fields_xy[:, sel], axis=1)
 
 
+def supercritical_core(x, fr, x_impact, r_jet):
+    """Position of the largest F of a centre-line profile near the impact (within
+    [x_impact - r_jet - 2 d, x_impact + 3 r_jet + 4 d]), NaN if no F > 1 there: the inside of the
+    teardrop, from which the jump is searched upslope (its head) and downslope (its tail).
+    (A jet falling vertically onto an incline carries downslope momentum: the fastest, thinnest
+    flow is downslope of the jet's axis, and upslope of the axis the flow is subcritical within
+    a few d, inside the jet's footprint.)"""
+    x = np.asarray(x, float)
+    fr = np.asarray(fr, float)
+    sel = (x >= x_impact - r_jet - 2 * D) & (x <= x_impact + 3 * r_jet + 4 * D) & np.isfinite(fr)
+    if not sel.any() or np.nanmax(fr[sel]) <= 1.0:
+        return float("nan")
+    k = np.flatnonzero(sel)[int(np.argmax(fr[sel]))]
+    return float(x[k])
+
+
 def analyse(fields, sim, chute, info):
-    """Maps and jump positions from (time-averaged) CG fields."""
+    """Maps and jump positions from (time-averaged) CG fields. The jump is located by walking
+    from the supercritical core (`supercritical_core`) along the centre line (a band of
+    +-1.5 d) upslope (head) and downslope (tail), and along y at the core's x (sides), to the
+    first point where F falls through one (`locate_jump`). The last 3 d before the outlet
+    (beads accelerating over the edge) are left out."""
     h, u, fr = depth_fields(fields, sim, chute)
     gx, gy = fields.grid.axes[0], fields.grid.axes[1]
     xi, yc = info["impact"][0], info["impact"][1]
     band = 1.5 * D
     h_c = centreline(h, gy, yc, band)
     fr_c = centreline(fr, gy, yc, band)
-    x_up, f_in, f_out = locate_jump(gx, fr_c, xi, -1)
-    x_down, fd_in, fd_out = locate_jump(gx, fr_c, xi, +1)     # the tail of the teardrop
-    # sideways: along y at x = x_i (both sides, the mean of the two half-widths)
-    selx = np.abs(gx - xi) <= band
+    inner = gx <= chute.length - 3 * D
+    x_core = supercritical_core(gx, fr_c, xi, info.get("r_jet", 3.0) * D)
+    nan3 = (float("nan"),) * 3
+    if np.isfinite(x_core):
+        x_up, f_in, f_out = locate_jump(gx, fr_c, x_core, -1)
+        x_down, fd_in, fd_out = locate_jump(gx[inner], fr_c[inner], x_core, +1)
+    else:
+        (x_up, f_in, f_out), (x_down, fd_in, fd_out) = nan3, nan3
+    # sideways: along y at x = x_core (both sides, the mean of the two half-widths)
+    xs = x_core if np.isfinite(x_core) else xi
+    selx = np.abs(gx - xs) <= band
     with np.errstate(invalid="ignore"):
         import warnings
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             fr_y = np.nanmean(fr[selx, :], axis=0)
-    y_plus = locate_jump(gy, fr_y, yc, +1)[0]
-    y_minus = locate_jump(gy, fr_y, yc, -1)[0]
-    return dict(x=gx, y=gy, h=h, u=u, fr=fr, h_c=h_c, fr_c=fr_c, fr_y=fr_y,
+    y_plus, fy_in, fy_out = locate_jump(gy, fr_y, yc, +1)
+    y_minus, fym_in, fym_out = locate_jump(gy, fr_y, yc, -1)
+    return dict(x=gx, y=gy, h=h, u=u, fr=fr, h_c=h_c, fr_c=fr_c, fr_y=fr_y, x_core=x_core,
+                fr_core=float(np.interp(xs, gx, np.nan_to_num(fr_c))),
                 x_jump=x_up, fr_inside=f_in, fr_outside=f_out,
                 x_tail=x_down, fr_tail_inside=fd_in, fr_tail_outside=fd_out,
+                y_plus=y_plus, y_minus=y_minus, fr_side=(fy_in, fy_out, fym_in, fym_out),
                 half_width=0.5 * (y_plus - y_minus))
 
 
@@ -366,10 +398,13 @@ def plot(res, info, hist, out):
 def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     reduced = "--reduced" in argv
-    argv = [a for a in argv if a != "--reduced"]
+    test = "--test" in argv
+    argv = [a for a in argv if a not in ("--reduced", "--test")]
     args = parse("granular_jet: a granular jet on a rough inclined plane", argv)
     t0 = time.time()
-    par = SMOKE if args.smoke else REDUCED if reduced else FULL
+    c0 = time.process_time()
+    par = SMOKE if args.smoke else TEST if test else REDUCED if reduced else FULL
+    reduced = reduced or test
     sim, chute, jet, sides, info = build(**par)
     t_end, t_avg, every = par["t_end"], par["t_avg"], par["every"]
     if not reduced:
@@ -408,7 +443,9 @@ def main(argv=None):
              fr_tail_inside=res["fr_tail_inside"], fr_tail_outside=res["fr_tail_outside"],
              half_width_d=res["half_width"] / D, fr_inside=res["fr_inside"],
              fr_outside=res["fr_outside"], n_final=hist["n"][-1], inserted=jet.n_inserted,
-             not_placed=jet.n_failed, runtime=time.time() - t0)
+             not_placed=jet.n_failed, runtime=time.time() - t0,
+             cpu=time.process_time() - c0, x_core_d=(res["x_core"] - info["impact"][0]) / D,
+             fr_core=res["fr_core"], fr_side=res["fr_side"])
     if not args.quiet:
         print(f"jump {s['x_jump_d']:.1f} d upslope of the impact (F {s['fr_inside']:.2f} -> "
               f"{s['fr_outside']:.2f}), {s['x_tail_d']:.1f} d downslope (F "

@@ -27,6 +27,23 @@ def test_drum_small_particles_gather_in_the_bed_core():
     assert r[inner].mean() < 0.95 * r[outer].mean(), (r[inner].mean(), r[outer].mean())
 
 
+def test_detector_comparison_same_pairs_on_a_polydisperse_state():
+    # the detection-alone benchmark of d40 on a saved state of a short drum run: every
+    # variant (automatic HGrid, 2 and 3 forced levels, linked cell) finds the same candidate
+    # pairs, the forced variants have the levels asked for, and the cost model's table is
+    # filled for the automatic candidates
+    snaps = []
+    sim, drum, hist, first, last = drum_demo.simulate(drum_demo.SMOKE, snapshots=snaps)
+    assert [s["label"] for s in snaps][0] == "after filling" and len(snaps) >= 2
+    rows = drum_demo.detection_alone(snaps[-1:], repeats=1)
+    row = rows[0]
+    counts = set(row["pairs"].values())
+    assert len(counts) == 1 and counts.pop() > sim.particles.n / 2, row["pairs"]
+    assert row["levels"]["HGrid (2 levels)"] == 2 and row["levels"]["HGrid (3 levels)"] == 3
+    assert row["levels"]["LinkedCell"] == 1
+    assert 1 in row["model_auto_table_ms"] and row["model_ms"]["HGrid (2 levels)"] > 0
+
+
 def test_segregation_index_limits():
     x = np.arange(50.0)
     assert abs(drum_demo.spearman(x, x ** 3) - 1.0) < 1e-12

@@ -101,6 +101,43 @@ def test_jump_located_on_real_cg_fields_of_a_known_jump():
     assert ufast == pytest.approx(1.0, rel=0.03)
 
 
+def test_real_jet_supercritical_inside_subcritical_beyond_the_jump(tmp_path):
+    """A real (reduced) jet run, ``d41 --test``: a jet of radius 3 d at 1 m/s onto a rough
+    plane at 16 deg, 0.6 s, fields averaged over the last 0.25 s (measured: core F = 1.69 at
+    x_i + 5.5 d; the F = 1 crossings 0.7 d downslope of the jet axis (head), 16.4 d downslope
+    (tail) and 6-7 d to either side; F 0.5-0.8 beyond the tail, < 0.6 upslope of the head;
+    ~18 s CPU). The Froude number is above one inside the jump and below one outside it on
+    the centre line downslope and upslope and across the slope."""
+    D = jet.D
+    sim, res, s, _ = jet.main(["--test", "--quiet", "--out", str(tmp_path)])
+    x, fr_c = res["x"], res["fr_c"]
+    # a supercritical core downslope of the jet axis
+    assert 0.0 <= s["x_core_d"] <= 12.0, s["x_core_d"]
+    assert s["fr_core"] > 1.3, s["fr_core"]
+    # the jump is found on the centre line downslope (the teardrop's tail) and upslope (head),
+    # enclosing a supercritical stretch several d long (every profile point inside has F > 1
+    # by the construction of the walk)
+    assert np.isfinite(res["x_tail"]) and np.isfinite(res["x_jump"]), (res["x_tail"],
+                                                                      res["x_jump"])
+    assert res["x_tail"] - res["x_jump"] > 8 * D
+    assert -2.0 < s["x_jump_d"] < 5.0            # the head: within the jet's footprint
+    inside = (x > res["x_jump"] + D) & (x < res["x_tail"] - D) & np.isfinite(fr_c)
+    assert inside.sum() >= 6 and np.mean(fr_c[inside]) > 1.2, fr_c[inside]
+    # beyond the tail (downstream of the jump): subcritical, clearly
+    beyond = (x > res["x_tail"] + D) & (x < res["x_tail"] + 8 * D)
+    assert beyond.sum() >= 5 and np.nanmean(fr_c[beyond]) < 0.9, fr_c[beyond]
+    assert np.mean(fr_c[beyond] < 1.0) >= 0.8
+    # upslope of the head: subcritical (the flow stopped by gravity)
+    up = (x < res["x_jump"] - 2 * D) & (x > res["x_jump"] - 10 * D)
+    assert np.nanmean(fr_c[up]) < 0.5, fr_c[up]
+    # across the slope at the core: crossings on both sides, F < 1 beyond them
+    assert np.isfinite(res["y_plus"]) and np.isfinite(res["y_minus"])
+    assert 3.0 * D < res["half_width"] < 12.0 * D, res["half_width"] / D
+    y, fr_y, yc = res["y"], res["fr_y"], 0.5 * (res["y_plus"] + res["y_minus"])
+    side = (np.abs(y - yc) > res["half_width"] + D) & (np.abs(y - yc) < res["half_width"] + 5 * D)
+    assert side.sum() >= 4 and np.nanmean(fr_y[side]) < 0.9, fr_y[side]
+
+
 # ------------------------------------------------------------------------ segregation
 def test_gray_chugunov_profile_and_fit():
     zeta = np.linspace(0.0, 1.0, 101)
