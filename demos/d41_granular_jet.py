@@ -3,30 +3,39 @@
 After Johnson & Gray (2011), "Granular jets and hydraulic jumps on an inclined plane",
 J. Fluid Mech. 675:87-116, and the MercuryDPM review (Thornton et al.), Figure 2. A jet of glass
 beads (d = 2 mm +-5 %, t_c = 0.5 ms, e = 0.8, mu = 0.5, dt = t_c/25) falls vertically (in the
-lab frame) onto a plane inclined at 20 deg with a rough base (a disordered monolayer of fixed
-beads, :class:`pydpm.geometry.Chute` with gravity rotated; x downslope, y across, z normal to
-the plane). The jet is a dense plug inflow (:class:`LatticeJet`: discs of beads on a hexagonal
-lattice, solid fraction ~0.45, radius R_j = 3.5 d, 12 d above the impact point, speed
-w0 = 1.5 m/s along the lab vertical). The impact spreads the beads in a thin fast layer that is
-supercritical (Froude number F > 1); upslope and sideways this layer decelerates into slower,
-subcritical flow (F < 1) across a granular jump, the F = 1 contour. In the full run the contour
-is a horseshoe around the impact, open downslope: the fast layer is brought to rest upslope
-within a few d of the jet (a thickened ridge, h ~ 4.2 d against 3.2 d next to the impact, 8-10 d
-upslope), is bounded sideways about 9 d from the centre line, and stays supercritical (F ~ 1.5-2.5)
-down the 36 d of plane below the impact, so the teardrop of the paper does not close on this
-plane. (A trial run with a dilute jet from InsertionBoundary, 40 d long, did close the F = 1
-contour ~15-20 d below the impact.) The flow leaves at the lower end (deletion boundary) and at
-the sides (deleted just before the side walls). At 22 deg and above this small jet stays
-supercritical everywhere except upslope: the slope was chosen from those trial runs.
+lab frame) onto a plane inclined at 16 deg with a rough base (a disordered monolayer of fixed
+beads of the same size, :class:`pydpm.geometry.Chute` with gravity rotated; x downslope, y
+across, z normal to the plane). The jet is a dense plug inflow (:class:`LatticeJet`: discs of
+beads on a hexagonal lattice, solid fraction ~0.45, radius R_j = 3.5 d, 12 d above the impact
+point, speed w0 = 1.25 m/s along the lab vertical), so it hits the plane at 74 deg to it with a
+downslope velocity component. The impact spreads the beads in a fast layer, supercritical
+(Froude number F > 1) around and mostly downslope of the jet's axis; all around it the flow
+becomes subcritical (F < 1) across a granular jump, the F = 1 contour, which in the full mode
+is closed around the impact: its head lies within the jet's footprint (F is tiny upslope, where
+gravity stops the layer and a ridge forms), its tail on the centre line downslope, its sides
+about 6 d from the centre line. Across the tail the flow thickens (h ~4.4 d -> ~5 d) and F
+drops from ~1.3 to 0.2-0.4: a jump, not just a deceleration.
+
+Choice of slope and jet speed (trial runs, 2026-12-13): at 20 deg and w0 = 1.5 m/s the fast
+layer stays supercritical down a 36 d plane (open horseshoe); at 17 deg (w0 1-1.5 m/s) and at
+20 deg on a twice-as-coarse base the F = 1 contour closes 12-31 d below the impact, but with a
+weak contrast (F 0.8-0.95 beyond the tail, the layer thinning); at 16 deg with w0 = 1.25 m/s
+it closes with a thickening and F ~0.2 beyond. w0 = 2 m/s blows up (overlaps > r/2 at
+t_c = 0.5 ms; a stiffer contact would need a smaller time step). At 16 deg the subcritical
+flow around the jump does not carry the whole inflow away: the bed on the plane keeps growing
+(11,500 beads at 1.5 s and rising) and the jump creeps towards the impact (tail ~18 d below the
+impact at 0.6-0.8 s, ~7-9 d at 1.2-1.5 s): the quasi-steady teardrop of the paper is
+approached only transiently, in the paper's "blunted" direction.
 
 Coarse-graining (:mod:`pydpm.cg`): Lucy function of cutoff 1.5 d on an XYZ grid (spacing d in x
 and y, d/2 in z, 10 d high), of the beads on the plane (free, and not part of the falling
 jet), averaged in time over the last ``t_avg`` of the run, then depth-averaged
 (:func:`pydpm.cg.depth_average`): flow height h (the density falls through half its column
 maximum), depth-averaged velocity (u, v) and the local Froude number F = |u| / sqrt(g cos(theta)
-h). The jump is located on the centre line y = W/2 (a band of +-1.5 d) by :func:`locate_jump`:
-walking from the impact point, the first point where F falls through one after a supercritical
-stretch (linear interpolation), upslope and downslope; sideways on the line x = x_i.
+h). The jump is located from the supercritical core (:func:`supercritical_core`, the largest F
+on the centre line near the impact) by :func:`locate_jump`: along the centre line y = W/2 (a
+band of +-1.5 d) upslope (head) and downslope (tail), and along y at the core's x (sides), the
+first point where F falls through one (linear interpolation).
 
 Figures: ``showcase_jet_maps.png`` (h, |u| with streamlines, F with the F = 1 contour),
 ``showcase_jet_centreline.png`` (h and F along the centre line, jumps marked),
@@ -34,19 +43,19 @@ Figures: ``showcase_jet_maps.png`` (h, |u| with streamlines, F with the F = 1 co
 instantaneous fields). VTK: ``granular_jetParticle.pvd`` for ParaView. ``jet_fields.npz``.
 
 Scale. Johnson & Gray's DPM jet (the review's Figure 2) has about 500,000 particles; the full
-mode here has about 4,200 beads on a 50 d x 36 d plane (about 100 times fewer) with a jet of
-radius 3.5 d, so the fast layer inside the jump is one to two bead diameters deep and the shock
-spans ~20-30 d instead of hundreds of d: the same structure, coarsely resolved.
+mode here has 11,500 beads on a 64 d x 40 d plane at the end (about 40 times fewer; 22,500
+inserted in 1.5 s) with a jet of radius 3.5 d, so the supercritical region is ~9 d long and
+~12 d wide instead of hundreds of d: the same structure, coarsely resolved.
 
-Full mode (default): 1.5 s simulated (75,000 steps), 27,000 beads inserted, 4,200 on the plane
-at the end; measured runtime 1307 s (21.8 min, FULL_MODE_RUNTIME). Result: F falls through one
-0.8 d upslope of the impact on the centre line (F 1.12 -> 0.73), half-width of the supercritical
-region at x = x_i 8.8 d, no crossing downslope; see docs/showcase_jet_chute.md.
-``--reduced``: a 40 d x 30 d plane, R_j = 3 d, 0.6 s (about 4 min here). ``--smoke``: a few
-seconds, checks that everything runs. tests/test_showcase_jet_chute.py checks the jump chain
-(CG, depth average, Froude number, locator) on a real plane carrying a known jump.
+Full mode (default): 1.5 s simulated (75,000 steps); measured runtime FULL_MODE_RUNTIME.
+Result (fields averaged over 1.0-1.5 s): core F = 1.5 at x_i + 4.5 d; F = 1 at x_i + 0.6 d
+(head, F 1.21 -> 0.97), at x_i + 8.7 d (tail, F 1.03 -> 0.88; mean F 0.41 over the next 10 d,
+0.18 over 20-40 d below the impact) and 5.7 d to the sides; see docs/showcase_jet_chute.md.
+``--test`` (= ``--reduced``): 40 d x 26 d plane, R_j = 3 d, w0 = 1 m/s, 0.6 s, ~20 s CPU
+(tests/test_showcase_jet_chute.py asserts F > 1 inside and < 1 beyond the jump on it).
+``--smoke``: a few seconds, checks that everything runs.
 
-    python demos/d41_granular_jet.py [--smoke | --reduced] [--quiet] [--out DIR]
+    python demos/d41_granular_jet.py [--smoke | --test | --reduced] [--quiet] [--out DIR]
 """
 import math
 import os
@@ -65,18 +74,18 @@ try:
 except ImportError:  # run as a script from the demos folder
     from _common import parse
 
-FULL_MODE_RUNTIME = ("1307 s (21.8 min), measured 2026-12-13 on the shared 2-core machine, "
-                     "nice -n 10, load average 10-14, the test suite running alongside for ~15 min")
+FULL_MODE_RUNTIME = ("1238 s wall (20.6 min; 255 s CPU), measured 2026-12-13 on the shared "
+                     "2-core machine, nice -n 10, load average 6-9 (other jobs, including the "
+                     "full drum run d40)")
 
 D = 2e-3            # bead diameter (m)
 G = 9.81
 
 FULL = dict(angle=16.0, length=64, width=40, x_jet=14, r_jet=3.5, w0=1.25,
             t_end=1.5, t_avg=0.5, every=0.1)
-REDUCED = dict(angle=20.0, length=40, width=30, x_jet=16, r_jet=3.0, w0=1.5,
-               t_end=0.6, t_avg=0.1, every=0.05)
 TEST = dict(angle=16.0, length=40, width=26, x_jet=10, r_jet=3.0, w0=1.0,
             t_end=0.6, t_avg=0.25, every=0.1)
+REDUCED = TEST        # --reduced and --test are the same run
 SMOKE = dict(angle=20.0, length=16, width=12, x_jet=6, r_jet=2.0, w0=1.0,
              t_end=0.03, t_avg=0.015, every=0.015)
 
@@ -346,7 +355,7 @@ def plot(res, info, hist, out):
     ax[0].set_ylabel("cross-slope y / d")
     ax[0].set_title(f"jet on a rough plane at {info['angle']:.0f} deg")
     ax[1].set_title("speed and streamlines")
-    ax[2].set_title("F, contour F = 1 (the jump); x: jump on the centre line")
+    ax[2].set_title("F, contour F = 1 (the jump); x: on the centre line", fontsize=10)
     for a in ax:
         a.set_xlim(x[0], x[-1])
         a.set_ylim(y[0], y[-1])
@@ -364,12 +373,12 @@ def plot(res, info, hist, out):
     ax[1].set_xlabel("downslope x / d (centre line)")
     for a in ax:
         a.axvline(xi, color="0.5", ls=":", label="impact")
-        for key, lab in (("x_jump", "jump upslope (F = 1)"), ("x_tail", "jump downslope")):
+        for key, lab in (("x_jump", "jump, head (F = 1)"), ("x_tail", "jump, tail (F = 1)")):
             if np.isfinite(res[key]):
                 a.axvline(res[key] / D, color="r", ls="--", label=lab)
     ax[0].legend(fontsize=8)
-    ax[0].set_title(f"centre line: jump {(xi - res['x_jump'] / D):.1f} d upslope and "
-                    f"{(res['x_tail'] / D - xi):.1f} d downslope of the impact")
+    ax[0].set_title(f"centre line: F = 1 at x_i {(res['x_jump'] / D - xi):+.1f} d (head) and "
+                    f"x_i {(res['x_tail'] / D - xi):+.1f} d (tail)", fontsize=10)
     fig.tight_layout()
     paths["centreline"] = os.path.join(out, "showcase_jet_centreline.png")
     fig.savefig(paths["centreline"], dpi=110)
@@ -380,13 +389,13 @@ def plot(res, info, hist, out):
         ax[0].plot(hist["t"], hist["n"])
         ax[0].set_xlabel("time (s)")
         ax[0].set_ylabel("beads on the plane")
-        ax[1].plot(hist["t"], (xi - np.asarray(hist["x_jump"]) / D), "o-", ms=3,
-                   label="upslope of the impact")
+        ax[1].plot(hist["t"], (np.asarray(hist["x_jump"]) / D - xi), "o-", ms=3,
+                   label="head (upslope end)")
         ax[1].plot(hist["t"], (np.asarray(hist["x_tail"]) / D - xi), "s-", ms=3,
                    label="downslope (teardrop tail)")
         ax[1].legend(fontsize=8)
         ax[1].set_xlabel("time (s)")
-        ax[1].set_ylabel("jump distance from the impact / d")
+        ax[1].set_ylabel("jump position x - x_i (d), centre line")
         ax[1].set_title("instantaneous fields (noisy)")
         fig.tight_layout()
         paths["history"] = os.path.join(out, "showcase_jet_history.png")
@@ -430,15 +439,18 @@ def main(argv=None):
         hist["x_tail"].append(r["x_tail"])
         if not args.quiet:
             print(f"t = {sim.time:5.3f} s  beads {hist['n'][-1]:6d}  inserted {jet.n_inserted}"
-                  f"  jump: upslope {(info['impact'][0] - r['x_jump']) / D:5.1f} d, downslope "
-                  f"{(r['x_tail'] - info['impact'][0]) / D:5.1f} d  "
+                  f"  F = 1 at x_i {(r['x_jump'] - info['impact'][0]) / D:+5.1f} d (head), "
+                  f"x_i {(r['x_tail'] - info['impact'][0]) / D:+5.1f} d (tail)  "
                   f"[{time.time() - t0:.0f} s]", flush=True)
     res = analyse(rcg.average, sim, chute, info)
     np.savez(os.path.join(args.out, "jet_fields.npz"), x=res["x"], y=res["y"], h=res["h"],
              u=res["u"], fr=res["fr"], h_c=res["h_c"], fr_c=res["fr_c"],
-             impact=info["impact"], x_jump=res["x_jump"])
+             impact=info["impact"], x_jump=res["x_jump"], x_tail=res["x_tail"],
+             x_core=res["x_core"], y_plus=res["y_plus"], y_minus=res["y_minus"],
+             t=np.asarray(hist["t"]), n=np.asarray(hist["n"]),
+             x_jump_t=np.asarray(hist["x_jump"]), x_tail_t=np.asarray(hist["x_tail"]))
     paths = plot(res, info, hist, args.out)
-    s = dict(x_jump_d=(info["impact"][0] - res["x_jump"]) / D,
+    s = dict(x_jump_d=(res["x_jump"] - info["impact"][0]) / D,
              x_tail_d=(res["x_tail"] - info["impact"][0]) / D,
              fr_tail_inside=res["fr_tail_inside"], fr_tail_outside=res["fr_tail_outside"],
              half_width_d=res["half_width"] / D, fr_inside=res["fr_inside"],
@@ -447,12 +459,15 @@ def main(argv=None):
              cpu=time.process_time() - c0, x_core_d=(res["x_core"] - info["impact"][0]) / D,
              fr_core=res["fr_core"], fr_side=res["fr_side"])
     if not args.quiet:
-        print(f"jump {s['x_jump_d']:.1f} d upslope of the impact (F {s['fr_inside']:.2f} -> "
-              f"{s['fr_outside']:.2f}), {s['x_tail_d']:.1f} d downslope (F "
-              f"{s['fr_tail_inside']:.2f} -> {s['fr_tail_outside']:.2f}), half-width "
-              f"{s['half_width_d']:.1f} d; "
-              f"{s['n_final']} beads on the plane, {s['inserted']} inserted "
-              f"({s['not_placed']} not placed); {s['runtime']:.0f} s")
+        print(f"Froude number F = 1 (the jump) on the centre line, from the supercritical core "
+              f"at x_i {s['x_core_d']:+.1f} d (F = {s['fr_core']:.2f}): head at x_i "
+              f"{s['x_jump_d']:+.1f} d (F {s['fr_inside']:.2f} -> {s['fr_outside']:.2f}), tail "
+              f"at x_i {s['x_tail_d']:+.1f} d (F {s['fr_tail_inside']:.2f} -> "
+              f"{s['fr_tail_outside']:.2f}); half-width at the core {s['half_width_d']:.1f} d "
+              f"(F {s['fr_side'][0]:.2f} -> {s['fr_side'][1]:.2f} and {s['fr_side'][2]:.2f} -> "
+              f"{s['fr_side'][3]:.2f}); {s['n_final']} beads on the plane, {s['inserted']} "
+              f"inserted ({s['not_placed']} not placed); {s['runtime']:.0f} s wall, "
+              f"{s['cpu']:.0f} s CPU")
     return sim, res, s, paths
 
 

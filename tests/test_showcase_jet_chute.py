@@ -120,7 +120,7 @@ def test_real_jet_supercritical_inside_subcritical_beyond_the_jump(tmp_path):
     assert np.isfinite(res["x_tail"]) and np.isfinite(res["x_jump"]), (res["x_tail"],
                                                                       res["x_jump"])
     assert res["x_tail"] - res["x_jump"] > 8 * D
-    assert -2.0 < s["x_jump_d"] < 5.0            # the head: within the jet's footprint
+    assert -4.0 < s["x_jump_d"] < 4.0            # the head: within the jet's footprint
     inside = (x > res["x_jump"] + D) & (x < res["x_tail"] - D) & np.isfinite(fr_c)
     assert inside.sum() >= 6 and np.mean(fr_c[inside]) > 1.2, fr_c[inside]
     # beyond the tail (downstream of the jump): subcritical, clearly
