@@ -51,11 +51,14 @@ revolution, the PNGs ``drum_pattern.png`` (cross-sections, coloured by radius),
 ``drum_segregation.png`` (profiles, index against time) and ``drum_hgrid.png`` (the detector
 comparison), and ``drum_results.json``.
 
-Measured full-mode runtime on the shared 2-core machine (nice 10, load average 11-14): 950 s
-wall (15.8 min; 79 s CPU) for 372 921 steps with 509 particles plus the detector comparison;
-1224 s in a second run with the test suite running alongside (2026-12-13). Measured: S = 0.07
-after filling, 0.28 averaged over the last half revolution; HGrid/LinkedCell CPU time per step
-0.99 (the automatic HGrid picks one level here). Numbers in docs/showcase_drum_screw.md.
+Measured full-mode runtime on the shared 2-core machine (2026-12-13, nice 10, load average 5-9
+with other jobs, the jet demo's trials and the test suite alongside): 3016 s wall (50.3 min)
+in all, of which 2681 s wall / 739 s CPU for the 441 673 steps of two revolutions with 4315
+particles and ~165 s for the detector comparison; on an idle core the simulation is ~13 min.
+Measured: S = 0.04 after filling, 0.26 averaged over the last half revolution; whole time
+step HGrid (automatic: one level) / LinkedCell CPU time ratio 1.015 (x0.97 with 2 or 3
+forced levels); detection alone x0.92-1.02 (automatic), x0.72-0.91 (2 levels), x0.57-0.59
+(3 levels). Numbers in docs/showcase_drum_screw.md.
 
     python demos/d40_polydisperse_drum.py [--smoke] [--reduced] [--quiet] [--out DIR]
 
