@@ -155,8 +155,9 @@ class LatticeJet:
 def build(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
           tc=5e-4, e=0.8, mu=0.5, steps_per_tc=25, seed=11, base_d=1.0, h_jet=12.0, **_):
     """Inclined rough plane with a jet. Lengths in bead diameters, ``w0`` (m/s) the speed of
-    the jet along the lab vertical at insertion (12 d above the plane). Returns
-    (sim, chute, jet, side deletion, info)."""
+    the jet along the lab vertical at insertion (``h_jet`` d above the plane, 12 by default),
+    ``base_d`` the diameter of the fixed base beads in bead diameters (basal roughness).
+    Returns (sim, chute, jet, side deletion, info)."""
     r = 0.5 * D
     species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
                                   tangential=laws.SlidingFriction())
@@ -167,8 +168,8 @@ def build(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
     L, W = length * D, width * D
     sizes = UniformRadius(0.95 * r, 1.05 * r)
     chute = geometry.Chute(angle, L, W, sizes, "glass", base="disordered",
-                           base_radius=0.5 * base_d * D, periodic_flow=False, periodic_width=False, height=20 * D,
-                           seed=seed).install(sim)
+                           base_radius=0.5 * base_d * D, periodic_flow=False,
+                           periodic_width=False, height=20 * D, seed=seed).install(sim)
     zt = chute.base_top()
     th = math.radians(angle)
     down = np.array([math.sin(th), 0.0, -math.cos(th)])      # lab vertical, downward
