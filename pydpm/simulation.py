@@ -582,14 +582,21 @@ class Simulation:
         else:
             nsteps = V.integer("steps", steps, 0)
         target = self.engine.step + nsteps
-        events = [w for w in self.writers] + [c.trigger for c in self.callbacks] + \
-            list(self.boundaries)
+        # runtime CG accumulated by the compiled step loop (not events of this loop)
+        hooks = [w for w in self.writers if hasattr(w, "attach_compiled")
+                 and w.attach_compiled(self)] if self.parallel is None else []
+        events = [w for w in self.writers if w not in hooks] + \
+            [c.trigger for c in self.callbacks] + list(self.boundaries)
         bar = self._progress_bar(nsteps, progress)
         t0 = _time.perf_counter()
         self._stop_signal = None
         old_handlers = _install_stop_handlers(self)
         try:
+            if hooks:
+                self.engine.set_cg_hooks([w.compiled for w in hooks])
             self._fire_events()
+            for k, w in enumerate(hooks):
+                w.start_compiled(self, k)
             self._check_stop()
             while self.engine.step < target:
                 left = target - self.engine.step
@@ -602,12 +609,15 @@ class Simulation:
                 if self.sort_every and self.engine.step - self._last_sort >= self.sort_every:
                     self.sort_particles()
                 need_record = any(self._steps_until(w) == block for w in self.writers
-                                  if getattr(w, "needs_contacts", True)) or any(
+                                  if getattr(w, "needs_contacts", True)
+                                  and w not in hooks) or any(
                     getattr(b, "needs_contacts", False) and self._steps_until(b) == block
                     for b in self.boundaries)
                 if self.parallel is not None:
                     done = self.parallel.run_block(block, need_record)
                 else:
+                    for w in hooks:
+                        w.bind_compiled(self)
                     done = self.engine.run(block, record=need_record)
                 if self.engine.error:
                     self._raise_engine_error()
@@ -622,6 +632,11 @@ class Simulation:
             self._on_interrupt()
             raise
         finally:
+            if hooks:
+                last = self.engine.hook_last_steps()
+                self.engine.set_cg_hooks([])
+                for w, st in zip(hooks, last):
+                    w.detach_compiled(self, st)
             _restore_stop_handlers(old_handlers)
             if bar is not None:
                 bar.close()
@@ -673,7 +688,8 @@ class Simulation:
                 else:
                     b.apply(self)
                 b._pydpm_trigger.fired(self.engine.step, self.engine.time)
-        due = [w for w in self.writers if self._steps_until(w) == 0]
+        due = [w for w in self.writers if not getattr(w, "compiled_active", False)
+               and self._steps_until(w) == 0]
         # writers of the whole state (restart files) last: the other writers of this step are
         # then part of the restart point
         due.sort(key=lambda w: bool(getattr(w, "needs_simulation", False)))

@@ -1264,3 +1264,473 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                         gout[12 * G + 27 * gi + 3 * m + b] = GW[off + (G_MF + SYM_OF[m]) * 3 + s]
                         gout[39 * G + 27 * gi + 3 * m + b] = GW[off + (G_CS + m) * 3 + s]
                         gout[66 * G + 27 * gi + 3 * m + b] = GW[off + (G_BS + m) * 3 + s]
+
+
+# ------------------------------------------------------------------------------------------
+# Compiled every-step accumulation (runtime CG called from the engine's step loop)
+#
+# An Accumulator holds the time sum of the additive fields of a 1D grid (resolved axis dz,
+# not periodic) over the evaluations inside its time window, in its own column layout (one
+# row of NW doubles per grid point, see the AC_* enum). The engine calls ``accumulate`` (a
+# C function with the Accumulator's state, cg_hook.pxd) after every ``every``-th step without
+# the GIL; nothing is zeroed or copied per evaluation. Contact stress uses the exact 1D
+# regrouping of runtime_sum (per-particle sums of f (x) r / r_z weighted with the compact
+# cumulative function Psi, plus the steps between the contact's ends); polynomial functions
+# evaluate phi and Psi by Horner's rule, the Gaussian phi by a product recurrence along the
+# grid (two exp per particle) and Psi through erf.
+import numpy as np
+
+from pydpm._ext.cg_hook cimport CGView
+from libc.stdlib cimport realloc, free
+
+cdef enum:
+    AC_RHO = 0         # density
+    AC_MOM = 1         # momentum (3)
+    AC_MF = 4          # momentum flux, symmetric (xx xy xz yy yz zz)
+    AC_NUM = 10        # number density
+    AC_VOL = 11        # volume fraction
+    AC_FAB = 12        # fabric, symmetric (6)
+    AC_Z = 18          # contact-number density
+    AC_CS = 19         # contact stress (9)
+    AC_BS = 28         # boundary stress (9)
+    AC_BF = 37         # boundary force density (3)
+    # field groups (bit flags)
+    GR_DENSITY = 1
+    GR_MOMENTUM = 2
+    GR_KINETIC = 4     # momentum flux
+    GR_NUMBER = 8      # number density and volume fraction
+    GR_FABRIC = 16     # fabric and contact numbers
+    GR_CONTACT = 32    # contact stress
+    GR_BOUNDARY = 64   # boundary stress and boundary force density
+
+
+cdef struct AccState:
+    int dz
+    int G
+    double gmin
+    double gh
+    double ih
+    int ftype
+    double c
+    double w
+    double norm
+    double half
+    double tot
+    double ctol
+    double Lper[3]
+    double pc[5]       # shape(t) = sum pc[k] t^k (polynomial kinds)
+    double qc[6]       # Q(t) = int_0^t shape = sum qc[k] t^k
+    int groups
+    int nk             # particle columns AC_RHO .. nk-1 scattered with phi
+    double tmin
+    double tmax
+    const double* mass
+    int ncap
+    double* acc        # (ncap, NA), zero between evaluations
+    int* gidx          # (ncap)
+    double* W          # (G, NW) time sum
+    long long count    # evaluations accumulated (inside the window)
+    double tsum        # sum of their times
+    double* times      # times of all evaluations (inside the window or not)
+    long long ntimes
+    long long tcap
+    int error          # 1: more particles than bound
+
+
+cdef inline double horner5(const double* p, double t) noexcept nogil:
+    return p[0] + t * (p[1] + t * (p[2] + t * (p[3] + t * p[4])))
+
+
+cdef inline double horner6(const double* p, double t) noexcept nogil:
+    return t * (p[1] + t * (p[2] + t * (p[3] + t * (p[4] + t * p[5]))))
+
+
+cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
+    cdef AccState* s = <AccState*>state
+    cdef int n = vw.n, P = vw.P, Q = vw.Q, G = s.G, dz = s.dz, ft = s.ftype, nk = s.nk
+    cdef int k, i, j, m, g, i0, i1, q, gr = s.groups
+    cdef int ione = 1
+    cdef double* W = s.W
+    cdef double* acc = s.acc
+    cdef int* gidx = s.gidx
+    cdef const double* x = vw.x
+    cdef const double* v = vw.v
+    cdef const double* pf
+    cdef const double* xi
+    cdef const double* xj
+    cdef double* ai
+    cdef double* row
+    cdef double gmin = s.gmin, gh = s.gh, ih = s.ih, c = s.c, w = s.w, norm = s.norm
+    cdef double half = s.half, tot = s.tot, ctol = s.ctol
+    cdef double L0 = s.Lper[0], L1 = s.Lper[1], L2 = s.Lper[2]
+    cdef double f0, f1, f2, r0, r1, r2, rz, qz, st, inv, z, u, t, wgt, ps, mk, vol, E, R, qq
+    cdef double aa = 0.5 / (w * w), sq = 1.0 / (sqrt(2.0) * w), gc = w * sqrt(0.5 * M_PI)
+    cdef double ci[NA]
+    cdef double cj[NA]
+    cdef double si[NA]
+    cdef double vals[19]
+    cdef double B[9]
+    cdef double T[9]
+    cdef double za, zb
+    cdef double* tnew
+    cdef int dstride[1]
+    cdef bint fab = (gr & GR_FABRIC) != 0, cst = (gr & GR_CONTACT) != 0 and P > 0
+    cdef bint bnd = (gr & GR_BOUNDARY) != 0 and Q > 0, psi
+    cdef Py_ssize_t cur = -1
+    # record the time of the evaluation
+    if s.ntimes >= s.tcap:
+        tnew = <double*>realloc(s.times, (2 * s.tcap + 64) * sizeof(double))
+        if tnew != NULL:
+            s.times = tnew
+            s.tcap = 2 * s.tcap + 64
+    if s.ntimes < s.tcap:
+        s.times[s.ntimes] = vw.time
+        s.ntimes += 1
+    if vw.time < s.tmin or vw.time > s.tmax:
+        return
+    if n > s.ncap:
+        s.error = 1
+        return
+    s.count += 1
+    s.tsum += vw.time
+    dstride[0] = 1
+    if n == 0:
+        return
+    if P and (cst or fab):
+        # ---- particle pairs: per-particle sums (fabric, contact count, -+ f (x) r / r_z)
+        # and the steps of the regrouped contact lines
+        for k in range(n):
+            gidx[k] = first_at_or_above(x[3 * k + dz], gmin, gh, ih, G)
+        for m in range(NA):
+            si[m] = 0.0
+            ci[m] = 0.0
+            cj[m] = 0.0
+        for k in range(P):
+            if not vw.pact[k]:
+                continue
+            i = vw.pi[k]
+            j = vw.pj[k]
+            pf = vw.pforce + 3 * k
+            xi = x + 3 * i
+            xj = x + 3 * j
+            r0 = min_image(xi[0] - xj[0], L0)
+            r1 = min_image(xi[1] - xj[1], L1)
+            r2 = min_image(xi[2] - xj[2], L2)
+            rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
+            f0 = pf[0]
+            f1 = pf[1]
+            f2 = pf[2]
+            if fab:
+                inv = r0 * r0 + r1 * r1 + r2 * r2
+                inv = 1.0 / inv if inv > 0.0 else 0.0
+                ci[A_FAB] = r0 * r0 * inv
+                ci[A_FAB + 1] = r0 * r1 * inv
+                ci[A_FAB + 2] = r0 * r2 * inv
+                ci[A_FAB + 3] = r1 * r1 * inv
+                ci[A_FAB + 4] = r1 * r2 * inv
+                ci[A_FAB + 5] = r2 * r2 * inv
+                ci[A_Z] = 1.0
+                for m in range(A_B):
+                    cj[m] = ci[m]
+            if cst and fabs(rz) < ctol:
+                # nearly perpendicular to the grid axis: the line integral scattered directly
+                T[0] = f0 * r0
+                T[1] = f0 * r1
+                T[2] = f0 * r2
+                T[3] = f1 * r0
+                T[4] = f1 * r1
+                T[5] = f1 * r2
+                T[6] = f2 * r0
+                T[7] = f2 * r1
+                T[8] = f2 * r2
+                za = xi[dz]
+                zb = za - rz
+                line_item(1, &za, &zb, T, AC_CS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
+                          &s.G, dstride, W, NULL, False)
+                for m in range(A_B, NA):
+                    ci[m] = 0.0
+                    cj[m] = 0.0
+            elif cst:
+                qz = 1.0 / rz
+                cj[A_B] = f0 * r0 * qz
+                cj[A_B + 1] = f0 * r1 * qz
+                cj[A_B + 2] = f0 * r2 * qz
+                cj[A_B + 3] = f1 * r0 * qz
+                cj[A_B + 4] = f1 * r1 * qz
+                cj[A_B + 5] = f1 * r2 * qz
+                cj[A_B + 6] = f2 * r0 * qz
+                cj[A_B + 7] = f2 * r1 * qz
+                cj[A_B + 8] = f2 * r2 * qz
+                for m in range(A_B, NA):
+                    ci[m] = -cj[m]
+                # step part tot f (x) r / |r_z| on the grid points z_lo <= z_g < z_hi
+                if rz > 0.0:
+                    i0 = gidx[j]
+                    i1 = gidx[i]
+                else:
+                    i0 = gidx[i]
+                    i1 = gidx[j]
+                st = tot * fabs(qz)
+                for g in range(i0, i1):
+                    row = W + g * NW + AC_CS
+                    row[0] += st * f0 * r0
+                    row[1] += st * f0 * r1
+                    row[2] += st * f0 * r2
+                    row[3] += st * f1 * r0
+                    row[4] += st * f1 * r1
+                    row[5] += st * f1 * r2
+                    row[6] += st * f2 * r0
+                    row[7] += st * f2 * r1
+                    row[8] += st * f2 * r2
+            # i's share summed locally while consecutive pairs have the same i
+            if i != cur:
+                if cur >= 0:
+                    ai = acc + NA * cur
+                    for m in range(NA):
+                        ai[m] += si[m]
+                cur = i
+                for m in range(NA):
+                    si[m] = ci[m]
+            else:
+                for m in range(NA):
+                    si[m] += ci[m]
+            ai = acc + NA * j
+            for m in range(NA):
+                ai[m] += cj[m]
+        if cur >= 0:
+            ai = acc + NA * cur
+            for m in range(NA):
+                ai[m] += si[m]
+    if bnd:
+        # ---- wall contacts: boundary stress along the arm, traction at the contact point
+        for q in range(Q):
+            if not vw.qact[q]:
+                continue
+            i = vw.qp[q]
+            pf = vw.qforce + 6 * q
+            xi = x + 3 * i
+            r0 = min_image(xi[0] - pf[3], L0)
+            r1 = min_image(xi[1] - pf[4], L1)
+            r2 = min_image(xi[2] - pf[5], L2)
+            rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
+            T[0] = pf[0] * r0
+            T[1] = pf[0] * r1
+            T[2] = pf[0] * r2
+            T[3] = pf[1] * r0
+            T[4] = pf[1] * r1
+            T[5] = pf[1] * r2
+            T[6] = pf[2] * r0
+            T[7] = pf[2] * r1
+            T[8] = pf[2] * r2
+            za = xi[dz]
+            zb = za - rz
+            line_item(1, &za, &zb, T, AC_BS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
+                      &s.G, dstride, W, NULL, False)
+            point_item(1, &zb, pf, 3, AC_BF, NULL, 0, 0, ft, c, w, norm, half, &s.gmin,
+                       &s.gh, &s.G, dstride, W, NULL, 0, 0, NULL, False)
+    # ---- particles: phi-weighted values and the Psi-weighted contact sums
+    psi = cst
+    for k in range(n):
+        z = x[3 * k + dz]
+        mk = s.mass[k]
+        vals[AC_RHO] = mk
+        vals[AC_MOM] = mk * v[3 * k]
+        vals[AC_MOM + 1] = mk * v[3 * k + 1]
+        vals[AC_MOM + 2] = mk * v[3 * k + 2]
+        vals[AC_MF] = vals[AC_MOM] * v[3 * k]
+        vals[AC_MF + 1] = vals[AC_MOM] * v[3 * k + 1]
+        vals[AC_MF + 2] = vals[AC_MOM] * v[3 * k + 2]
+        vals[AC_MF + 3] = vals[AC_MOM + 1] * v[3 * k + 1]
+        vals[AC_MF + 4] = vals[AC_MOM + 1] * v[3 * k + 2]
+        vals[AC_MF + 5] = vals[AC_MOM + 2] * v[3 * k + 2]
+        if nk > AC_NUM:
+            vol = 4.0 / 3.0 * M_PI * vw.r[k] * vw.r[k] * vw.r[k]
+            vals[AC_NUM] = 1.0
+            vals[AC_VOL] = vol
+            if nk > AC_FAB:
+                ai = acc + NA * k
+                for m in range(6):
+                    vals[AC_FAB + m] = vol * ai[A_FAB + m]
+                vals[AC_Z] = ai[A_Z]
+        if psi or fab:
+            ai = acc + NA * k
+            for m in range(9):
+                B[m] = ai[A_B + m]
+            for m in range(NA):
+                ai[m] = 0.0
+        # grid points with |z_g - z| < c (exactly the ones with a nonzero weight)
+        i0 = ceil_index((z - c - gmin) * ih, G)
+        while i0 > 0 and gmin + (i0 - 1) * gh - z > -c:
+            i0 -= 1
+        while i0 < G and gmin + i0 * gh - z <= -c:
+            i0 += 1
+        i1 = i0
+        while i1 < G and gmin + i1 * gh - z < c:
+            i1 += 1
+        if i1 <= i0:
+            continue
+        if ft == GAUSS:
+            u = gmin + i0 * gh - z
+            E = exp(-aa * u * u)
+            R = exp(-aa * (2.0 * u * gh + gh * gh))
+            qq = exp(-2.0 * aa * gh * gh)
+        for g in range(i0, i1):
+            u = gmin + g * gh - z
+            t = fabs(u)
+            if ft == GAUSS:
+                wgt = norm * E
+                E *= R
+                R *= qq
+            else:
+                wgt = norm * horner5(s.pc, t)
+            row = W + g * NW
+            for m in range(nk):
+                row[m] += wgt * vals[m]
+            if psi:
+                if ft == GAUSS:
+                    ps = gc * erf(t * sq) - half
+                else:
+                    ps = horner6(s.qc, t) - half
+                ps = norm * ps if u >= 0.0 else -norm * ps
+                row = row + AC_CS
+                row[0] += ps * B[0]
+                row[1] += ps * B[1]
+                row[2] += ps * B[2]
+                row[3] += ps * B[3]
+                row[4] += ps * B[4]
+                row[5] += ps * B[5]
+                row[6] += ps * B[6]
+                row[7] += ps * B[7]
+                row[8] += ps * B[8]
+
+
+cdef class Accumulator:
+    """Time sum of the additive CG fields on a 1D grid, accumulated by the engine's step loop.
+
+    Parameters: ``dz`` resolved axis (not periodic), grid ``gmin``, spacing ``gh``, ``G``
+    points (>= 2); function ``ftype``, ``cutoff``, ``width``, ``norm`` (as runtime_sum);
+    ``Lper`` periods (3, 0: not periodic) for minimum-image branch vectors; ``groups`` bit flags
+    of the field groups (density 1, momentum 2, momentum flux 4, number density and volume
+    fraction 8, fabric and contact numbers 16, contact stress 32, boundary stress and force
+    density 64); window ``tmin``..``tmax``; ``regroup_tol`` as runtime_sum; ``every`` steps.
+
+    Use: ``bind(mass, n)`` before every block of steps (the mass buffer of the particles),
+    ``Engine.set_cg_hooks([acc])``; ``sums()`` gives the time sum (G, 40) in the AC_* column
+    layout and the number of evaluations accumulated; ``take_times()`` the evaluation times
+    since the last call.
+    """
+    cdef AccState s
+    cdef object _mass, _acc, _gidx, _W
+    cdef public long long every, last_step
+    cdef public bint needs_contacts
+
+    def __cinit__(self):
+        self.s.times = NULL
+        self.s.tcap = 0
+        self.s.ntimes = 0
+
+    def __init__(self, int dz, double gmin, double gh, int G, int ftype, double cutoff,
+                 double width, double norm, Lper, int groups, double tmin, double tmax,
+                 double regroup_tol, long long every, long long last_step=-1):
+        cdef int k
+        if not 0 <= dz <= 2:
+            raise ValueError(f"dz must be 0, 1 or 2, got {dz}")
+        if G < 2 or not gh > 0:
+            raise ValueError("the grid needs at least 2 points and a positive spacing")
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        self.s.dz = dz
+        self.s.G = G
+        self.s.gmin = gmin
+        self.s.gh = gh
+        self.s.ih = 1.0 / gh
+        self.s.ftype = ftype
+        self.s.c = cutoff
+        self.s.w = width
+        self.s.norm = norm
+        self.s.half = half_mass(ftype, cutoff, width)
+        self.s.tot = norm * 2.0 * self.s.half
+        self.s.ctol = regroup_tol * cutoff
+        for k in range(3):
+            self.s.Lper[k] = float(Lper[k])
+        if self.s.Lper[dz] > 0.0:
+            raise ValueError("the resolved axis of a compiled accumulator must not be periodic")
+        poly_coef(ftype, cutoff, self.s.pc)
+        self.s.qc[0] = 0.0
+        for k in range(5):
+            self.s.qc[k + 1] = self.s.pc[k] / (k + 1.0)
+        self.s.groups = groups
+        if groups & GR_FABRIC:
+            self.s.nk = AC_Z + 1
+        elif groups & GR_NUMBER:
+            self.s.nk = AC_VOL + 1
+        elif groups & GR_KINETIC:
+            self.s.nk = AC_MF + 6
+        elif groups & GR_MOMENTUM:
+            self.s.nk = AC_MOM + 3
+        else:
+            self.s.nk = 1
+        self.s.tmin = tmin
+        self.s.tmax = tmax
+        self.needs_contacts = (groups & (GR_FABRIC | GR_CONTACT | GR_BOUNDARY)) != 0
+        self.every = every
+        self.last_step = last_step
+        self._W = np.zeros((G, NW))
+        cdef double[:, ::1] Wv = self._W
+        self.s.W = &Wv[0, 0]
+        self.s.count = 0
+        self.s.tsum = 0.0
+        self.s.error = 0
+        self.s.ncap = 0
+        self.s.mass = NULL
+        self.s.acc = NULL
+        self.s.gidx = NULL
+
+    def __dealloc__(self):
+        if self.s.times != NULL:
+            free(self.s.times)
+            self.s.times = NULL
+
+    def bind(self, mass, int n):
+        """Point at the particle masses (a float64 array of at least n) and make room for n
+        particles (call before every block of steps: the buffers may have moved)."""
+        cdef const double[::1] mv = mass
+        cdef double[:, ::1] av
+        cdef int[::1] gv
+        if mv.shape[0] < n:
+            raise ValueError("mass must hold at least n values")
+        self._mass = mass
+        self.s.mass = &mv[0] if mv.shape[0] else NULL
+        if self.s.ncap < n or self._acc is None:
+            cap = max(n + n // 4, 16)
+            self._acc = np.zeros((cap, NA))
+            self._gidx = np.zeros(cap, np.int32)
+            av = self._acc
+            gv = self._gidx
+            self.s.acc = &av[0, 0]
+            self.s.gidx = &gv[0]
+            self.s.ncap = cap
+        if n > self.s.ncap:
+            raise ValueError("bind: capacity")
+
+    def hook_address(self):
+        """(address of the accumulate function, address of the state) for the engine."""
+        if self._mass is None:
+            raise RuntimeError("Accumulator: bind(mass, n) first")
+        return <size_t>&accumulate, <size_t>&self.s
+
+    @property
+    def error(self):
+        return self.s.error
+
+    def sums(self):
+        """(time sum of the fields (G, 40) in the AC_* layout (a copy), count, sum of the
+        times)."""
+        return np.array(self._W), int(self.s.count), float(self.s.tsum)
+
+    def take_times(self):
+        """Times of the evaluations since the last call (inside the window or not)."""
+        out = np.array([self.s.times[k] for k in range(self.s.ntimes)], dtype=float) \
+            if self.s.ntimes else np.zeros(0)
+        self.s.ntimes = 0
+        return out

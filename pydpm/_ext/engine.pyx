@@ -21,6 +21,7 @@ from pydpm._ext.laws cimport (contact_force, L_NORMAL, L_TANGENTIAL, L_ROLLING, 
                               H_PLASTIC, H_BOND, H_SIZE, NLAY, NREC, R_FN, R_FT, R_EEL)
 from pydpm._ext.wallgeom cimport (wall_distance, wall_candidates, wall_contact, WALL_MESH,
                                   WALL_UNION)
+from pydpm._ext.cg_hook cimport CGView, cg_hook_fn, CG_REC_FULL, CG_REC_LIGHT, CG_MAX_HOOKS
 
 cdef enum:
     MOTION_NONE = 0
@@ -77,6 +78,8 @@ cdef struct Ctx:
     double* qrec
     double* qgeo
     unsigned char* qact
+    double* pfl              # light records (record & CG_REC_LIGHT): force on i (3)
+    double* qfl              # light wall records: force on the particle, contact point (6)
     const int* wtype
     const int* wdp_off
     const int* wip_off
@@ -244,6 +247,15 @@ cdef class Engine:
     cdef double[:, ::1] prec, qrec, pgeo, qgeo
     cdef unsigned char[::1] pact, qact
     cdef public bint recorded
+    # light records and compiled coarse-graining hooks called by the step loop (cg_hook.pxd)
+    cdef double[:, ::1] pfl, qfl
+    cdef cg_hook_fn hook_fn[CG_MAX_HOOKS]
+    cdef void* hook_state[CG_MAX_HOOKS]
+    cdef long long hook_every[CG_MAX_HOOKS]
+    cdef long long hook_last[CG_MAX_HOOKS]
+    cdef int hook_contacts[CG_MAX_HOOKS]
+    cdef public int nhook
+    cdef object hook_owners
     # scalars
     cdef double lo[3]
     cdef double hi[3]
@@ -309,6 +321,10 @@ cdef class Engine:
         self.qgeo = np.zeros((0, 7))
         self.pact = np.zeros(0, np.uint8)
         self.qact = np.zeros(0, np.uint8)
+        self.pfl = np.zeros((0, 3))
+        self.qfl = np.zeros((0, 6))
+        self.nhook = 0
+        self.hook_owners = []
         for k in range(NLAY):
             self.lay[k] = -1
         self.pi = np.zeros(0, np.int32)
@@ -1140,6 +1156,8 @@ cdef class Engine:
                 return 0
         if record:
             self._alloc_records()
+        if self.nhook:
+            self._alloc_light()
         self._ensure_threads()
         if not self.forces_valid:
             with nogil:
@@ -1159,6 +1177,8 @@ cdef class Engine:
                     break
                 if record:
                     self._alloc_records()
+                if self.nhook:
+                    self._alloc_light()
                 self._ensure_threads()
         if record and not self.error:
             self.recorded = True
@@ -1322,13 +1342,132 @@ cdef class Engine:
                     self.mid_step = True
                     return s
             self.mid_step = False
-            rec_last = 1 if (record and s == nmax - 1) else 0
+            rec_last = CG_REC_FULL if (record and s == nmax - 1) else 0
+            if self.nhook:
+                rec_last |= self._hooks_record(self.step + 1)
             self._forces(rec_last, self.dt, 1 if self.predict else 0)
             self._kick()
             self.step += 1
             if self.error:
                 return s + 1
+            if self.nhook:
+                self._call_hooks(-1)
         return nmax
+
+    # ---- compiled CG hooks (see cg_hook.pxd)
+    cdef int _hooks_record(self, long long step) noexcept nogil:
+        """CG_REC_LIGHT if a hook that needs contacts is due after step `step`."""
+        cdef int h
+        for h in range(self.nhook):
+            if self.hook_contacts[h] and step % self.hook_every[h] == 0 and \
+                    step != self.hook_last[h]:
+                return CG_REC_LIGHT
+        return 0
+
+    cdef void _call_hooks(self, int only) noexcept nogil:
+        """Call the hooks due at the current step (or hook `only` if >= 0, due or not)."""
+        cdef int h
+        cdef CGView vw
+        cdef long long st = self.step
+        for h in range(self.nhook):
+            if only >= 0:
+                if h != only:
+                    continue
+            elif st % self.hook_every[h] != 0 or st == self.hook_last[h]:
+                continue
+            self.hook_last[h] = st
+            vw.n = self.n
+            vw.x = &self.x[0, 0] if self.n else NULL
+            vw.v = &self.v[0, 0] if self.n else NULL
+            vw.r = &self.r[0] if self.n else NULL
+            vw.P = 0
+            vw.Q = 0
+            vw.pi = NULL
+            vw.pj = NULL
+            vw.pact = NULL
+            vw.pforce = NULL
+            vw.qp = NULL
+            vw.qact = NULL
+            vw.qforce = NULL
+            if self.hook_contacts[h]:
+                vw.P = self.npairs
+                vw.Q = self.nq
+                if self.npairs:
+                    vw.pi = &self.pi[0]
+                    vw.pj = &self.pj[0]
+                    vw.pact = &self.pact[0]
+                    vw.pforce = &self.pfl[0, 0]
+                if self.nq:
+                    vw.qp = &self.qp[0]
+                    vw.qact = &self.qact[0]
+                    vw.qforce = &self.qfl[0, 0]
+            vw.time = self.time
+            vw.step = st
+            self.hook_fn[h](self.hook_state[h], &vw)
+
+    def set_cg_hooks(self, hooks):
+        """Install compiled coarse-graining hooks (a sequence of objects with
+        ``hook_address() -> (function address, state address)``, ``every`` (steps, >= 1),
+        ``last_step`` (the step of their last evaluation, not repeated) and ``needs_contacts``);
+        the engine keeps a reference to each while installed. ``set_cg_hooks([])`` removes
+        them. Serial step loop only (`run`); `half_step`/`finish_step` do not call hooks."""
+        hooks = list(hooks)
+        if len(hooks) > CG_MAX_HOOKS:
+            raise ValueError(f"at most {CG_MAX_HOOKS} compiled CG hooks, got {len(hooks)}")
+        cdef int h
+        cdef size_t fa, sa
+        for h, ob in enumerate(hooks):
+            fa, sa = ob.hook_address()
+            if ob.every < 1:
+                raise ValueError("hook every must be >= 1")
+            self.hook_fn[h] = <cg_hook_fn>fa
+            self.hook_state[h] = <void*>sa
+            self.hook_every[h] = ob.every
+            self.hook_last[h] = ob.last_step
+            self.hook_contacts[h] = 1 if ob.needs_contacts else 0
+        self.nhook = len(hooks)
+        self.hook_owners = hooks
+
+    def hook_last_steps(self):
+        """The step of the last call of each installed hook."""
+        return [self.hook_last[h] for h in range(self.nhook)]
+
+    def call_cg_hook(self, int h):
+        """Evaluate installed hook `h` on the current state now: forces and light records are
+        recomputed without advancing history (the dashpots with the current velocities), then
+        the forces and torques of the last step are put back, so the trajectory is unchanged
+        (e.g. the evaluation at the start of a run)."""
+        if not 0 <= h < self.nhook:
+            raise IndexError("no such hook")
+        if self.needs_rebuild:
+            self.rebuild()
+        self._alloc_light()
+        self._ensure_threads()
+        keep = self.forces_valid and self.n > 0
+        if keep:
+            f0 = np.array(np.asarray(self.f)[:self.n])
+            t0 = np.array(np.asarray(self.t)[:self.n])
+            w0 = np.array(np.asarray(self.wforce))
+            m0 = np.array(np.asarray(self.wtorque))
+        with nogil:
+            self._forces(CG_REC_LIGHT if self.hook_contacts[h] else 0, 0.0, 0)
+        if not self.error:
+            with nogil:
+                self._call_hooks(h)
+        if keep:
+            np.asarray(self.f)[:self.n] = f0
+            np.asarray(self.t)[:self.n] = t0
+            np.asarray(self.wforce)[...] = w0
+            np.asarray(self.wtorque)[...] = m0
+        self.forces_valid = True
+
+    def _alloc_light(self):
+        if self.pfl.shape[0] < max(self.npairs, 1):
+            self.pfl = np.zeros((max(self.npairs, 1) + self.npairs // 4, 3))
+        if self.qfl.shape[0] < max(self.nq, 1):
+            self.qfl = np.zeros((max(self.nq, 1) + self.nq // 4, 6))
+        if self.pact.shape[0] < max(self.npairs, 1) or self.qact.shape[0] < max(self.nq, 1):
+            self._alloc_records()
 
     cdef void _kick_drift(self) noexcept nogil:
         cdef int i, n = self.n, nth = self.threads
@@ -1493,12 +1632,14 @@ cdef class Engine:
         c.record = record
         c.pred = pred
         c.dt = dt_hist
-        c.prec = &self.prec[0, 0] if record else NULL
-        c.pgeo = &self.pgeo[0, 0] if record else NULL
+        c.prec = &self.prec[0, 0] if record & CG_REC_FULL else NULL
+        c.pgeo = &self.pgeo[0, 0] if record & CG_REC_FULL else NULL
         c.pact = &self.pact[0] if record else NULL
-        c.qrec = &self.qrec[0, 0] if record else NULL
-        c.qgeo = &self.qgeo[0, 0] if record else NULL
+        c.qrec = &self.qrec[0, 0] if record & CG_REC_FULL else NULL
+        c.qgeo = &self.qgeo[0, 0] if record & CG_REC_FULL else NULL
         c.qact = &self.qact[0] if record else NULL
+        c.pfl = &self.pfl[0, 0] if record & CG_REC_LIGHT else NULL
+        c.qfl = &self.qfl[0, 0] if record & CG_REC_LIGHT else NULL
         if self.nw:
             c.wtype = &self.wtype[0]
             c.wdp_off = &self.wdp_off[0]
@@ -1787,7 +1928,7 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     imi = 0.0 if c.fixed[i] else c.im[i]
     imj = 0.0 if c.fixed[j] else c.im[j]
     meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
-    if c.record:
+    if c.record & CG_REC_FULL:
         rec = c.prec + k * NREC
     fn = contact_force(c.law + (si * c.S + sj) * NLAW, prm, hist, c.lay, nrm, delta, vrel,
                        wrel, vreld, wreld, reff, meff, c.dt, ft, trt, rec)
@@ -1798,10 +1939,14 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
         out[6 + a] = -aj * tmp[a] - trt[a]
     if c.record:
         c.pact[k] = 1
-        for a in range(3):
-            c.pgeo[7 * k + a] = nrm[a]
-            c.pgeo[7 * k + 3 + a] = x[3 * i + a] - ai * nrm[a]
-        c.pgeo[7 * k + 6] = delta
+        if c.record & CG_REC_FULL:
+            for a in range(3):
+                c.pgeo[7 * k + a] = nrm[a]
+                c.pgeo[7 * k + 3 + a] = x[3 * i + a] - ai * nrm[a]
+            c.pgeo[7 * k + 6] = delta
+        if c.record & CG_REC_LIGHT:
+            for a in range(3):
+                c.pfl[3 * k + a] = out[a]
     return 1
 
 
@@ -1873,7 +2018,7 @@ cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
             wreld[a] = wrel[a]
     imi = 0.0 if c.fixed[p] else c.im[p]
     meff = 1.0 / imi if imi > 0.0 else 1e300
-    if c.record:
+    if c.record & CG_REC_FULL:
         rec = c.qrec + q * NREC
     fn = contact_force(c.law + (si * c.S + c.wsp[k]) * NLAW, prm, hist, c.lay, nrm, delta,
                        vrel, wrel, vreld, wreld, rp, meff, c.dt, ft, trt, rec)
@@ -1900,10 +2045,15 @@ cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
         out[6 + a] = -(tmp[a] + trt[a])
     if c.record:
         c.qact[q] = 1
-        for a in range(3):
-            c.qgeo[7 * q + a] = nrm[a]
-            c.qgeo[7 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
-        c.qgeo[7 * q + 6] = delta
+        if c.record & CG_REC_FULL:
+            for a in range(3):
+                c.qgeo[7 * q + a] = nrm[a]
+                c.qgeo[7 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
+            c.qgeo[7 * q + 6] = delta
+        if c.record & CG_REC_LIGHT:
+            for a in range(3):
+                c.qfl[6 * q + a] = out[a]
+                c.qfl[6 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
     return 1
 
 

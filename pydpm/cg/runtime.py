@@ -201,6 +201,99 @@ def _evaluate_all(cg: CG, sim, contacts=True) -> Fields:
     return cg.fields
 
 
+# ---------------------------------------------------------------- compiled accumulation
+# field groups of the compiled accumulator (bit flags, see pydpm._ext.cg.Accumulator) and the
+# additive fields each group yields
+GROUPS = {"density": 1, "momentum": 2, "kinetic": 4, "number": 8, "fabric": 16, "contact": 32,
+          "boundary": 64}
+_ALL_GROUPS = 127
+# which groups a field name needs (derived names: the additive fields they are computed from)
+FIELD_GROUPS = {
+    "density": 1, "momentum": 2, "velocity": 1 | 2, "momentum_flux": 4,
+    "kinetic_stress": 1 | 2 | 4, "temperature": 1 | 2 | 4,
+    "number_density": 8, "volume_fraction": 8, "fabric": 16, "contact_number_density": 16,
+    "coordination_number": 8 | 16, "contact_stress": 32, "boundary_stress": 64,
+    "boundary_force_density": 64, "stress": 1 | 2 | 4 | 32 | 64, "pressure": 1 | 2 | 4 | 32 | 64,
+    "interaction_force_density": 0,
+}
+# accumulator columns (AC_* in cg.pyx): name, first column, per-point shape, group
+_AC_LAYOUT = (("density", 0, (), 1), ("momentum", 1, (3,), 2), ("momentum_flux", 4, "sym", 4),
+              ("number_density", 10, (), 8), ("volume_fraction", 11, (), 8),
+              ("fabric", 12, "sym", 16), ("contact_number_density", 18, (), 16),
+              ("contact_stress", 19, (3, 3), 32), ("boundary_stress", 28, (3, 3), 64),
+              ("boundary_force_density", 37, (3,), 64))
+_SYM = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+
+
+def groups_for(fields, contacts=True):
+    """Group flags of the accumulator for the field names ``fields`` (unknown names: all)."""
+    g = 0
+    for name in fields:
+        g |= FIELD_GROUPS.get(name, _ALL_GROUPS)
+    if not contacts:
+        g &= ~(16 | 32 | 64)
+    return g or 1
+
+
+def _columns_for(groups):
+    """The columns the accumulator fills for ``groups`` (it fills a prefix of the particle
+    columns: see Accumulator)."""
+    if groups & 16:
+        nk = 19
+    elif groups & 8:
+        nk = 12
+    elif groups & 4:
+        nk = 10
+    elif groups & 2:
+        nk = 4
+    else:
+        nk = 1
+    out = []
+    for name, col, shape, grp in _AC_LAYOUT:
+        if col < 19 and col < nk or col >= 19 and groups & grp:
+            out.append((name, col, shape))
+    return out
+
+
+def sums_to_data(W, groups, scale=1.0):
+    """Additive field arrays from an accumulator's (G, 40) column sums times ``scale``."""
+    G = W.shape[0]
+    data = {}
+    for name, col, shape in _columns_for(groups):
+        if shape == "sym":
+            a = W[:, col:col + 6][:, _SYM].reshape(G, 3, 3)
+        else:
+            size = int(np.prod(shape))
+            a = W[:, col:col + size].reshape((G,) + shape)
+        data[name] = a * scale
+    if groups & 64:
+        data["interaction_force_density"] = np.zeros((G, 3))
+    return data
+
+
+def _compiled_reason(rcg, sim):
+    """Why ``rcg`` cannot accumulate in the compiled step loop of ``sim`` (None: it can)."""
+    g = rcg.grid
+    if rcg.average_mode != "time":
+        return "average='time' is needed (snapshots are written by Python)"
+    if rcg.keep:
+        return "keep=True keeps every evaluation (Python)"
+    if rcg.species is not None or rcg.mask is not None:
+        return "selections (species, mask) use the general CG"
+    if g.cylindrical or g.dim != 1 or int(g.n[0]) < 2:
+        return "only 1D Cartesian grids (X, Y or Z, at least 2 points) are compiled"
+    if rcg.gradients:
+        return "gradients are computed by the general path"
+    if rcg.every_steps is None:
+        return "a trigger in steps (every_steps) is needed"
+    if getattr(sim, "parallel", None) is not None:
+        return "MPI runs evaluate between steps"
+    per = tuple(sim.periodic) if rcg.periodic is None else tuple(rcg.periodic)
+    if per[int(g.dims[0])]:
+        return "the resolved axis must not be periodic"
+    return None
+
+
 class _StatAppender:
     """Append Fields to a ``.stat`` file in :func:`pydpm.cg.write_stat`'s format."""
 
@@ -356,7 +449,8 @@ class RuntimeCG:
 
     def __init__(self, grid, function, every=None, every_steps=None, species=None, mask=None,
                  average=None, file=None, hdf5=None, fields=DEFAULT_FIELDS, gradients=False,
-                 keep=False, contacts=True, t_min=-math.inf, t_max=math.inf, periodic=None):
+                 keep=False, contacts=True, t_min=-math.inf, t_max=math.inf, periodic=None,
+                 compiled=None):
         if not isinstance(grid, Grid):
             raise ConfigurationError(f"grid must be a pydpm.cg.Grid, got {type(grid).__name__}")
         if every is not None and every_steps is not None:
@@ -370,6 +464,8 @@ class RuntimeCG:
                                         int(every_steps) != every_steps or every_steps < 1):
             raise ConfigurationError(
                 f"every_steps must be a positive integer, got {every_steps!r}")
+        if compiled not in (None, True, False):
+            raise ConfigurationError(f"compiled must be None, True or False, got {compiled!r}")
         if average not in (None, "time"):
             raise ConfigurationError(f"average must be None or 'time', got {average!r}")
         if mask is not None and not callable(mask):
@@ -395,11 +491,19 @@ class RuntimeCG:
         self.file, self.hdf5 = file, hdf5
         self._cg = None
         self._cg_key = None
-        self.latest: Fields | None = None
+        self._latest: Fields | None = None
         self.times: list[float] = []
         self.snapshots: list[Fields] = []
         self.seconds = 0.0
         self.closed = False
+        # compiled accumulation (see attach_compiled)
+        self.compiled_mode = compiled
+        self.compiled = None            # pydpm._ext.cg.Accumulator while attached / after use
+        self.compiled_active = False
+        self.groups = groups_for(self.fields, self.contacts)
+        self._acc_key = None
+        self._last_step = -1
+        self._pending = None            # (sim, step) of the last compiled evaluation
 
     # ------------------------------------------------------------------ evaluation
     def _species_indices(self, sim):
@@ -487,13 +591,120 @@ class RuntimeCG:
                     out.append(f)
         self.seconds += _t.perf_counter() - t0
 
+    # ------------------------------------------------------------------ compiled path
+    def attach_compiled(self, sim) -> bool:
+        """Called by ``Simulation.run`` at its start: if this object can accumulate in the
+        compiled step loop (``average="time"``, no ``keep``, no selection, a 1D Cartesian grid
+        whose axis is not periodic, no gradients, ``every_steps``, a serial run; and
+        ``compiled`` is not False), prepare its :class:`pydpm._ext.cg.Accumulator` and return
+        True. The engine then calls it after every ``every_steps``-th step without returning
+        to Python; ``average``, ``times``, ``count`` and the files are brought up to date at
+        the end of the run. ``compiled=True`` raises if this object cannot be compiled."""
+        if self.compiled_mode is False or self.closed:
+            return False
+        why = _compiled_reason(self, sim)
+        if why is not None:
+            if self.compiled_mode:
+                raise ConfigurationError(f"compiled=True: {why}")
+            return False
+        from .._ext.cg import Accumulator
+
+        cg = self.cg_for(sim)
+        g, f = cg.grid, cg.function
+        key = (id(cg), id(sim))
+        if self.compiled is None or self._acc_key != key:
+            if self.compiled is not None and self.compiled.sums()[1]:
+                raise ConfigurationError("RuntimeCG: the compiled time average was started on "
+                                         "another simulation or grid")
+            L = g.hi - g.lo
+            lper = np.where(cg.periodic, L, 0.0).astype(float)
+            norm = f.norm(1) / g.averaged_length
+            self.compiled = Accumulator(int(g.dims[0]), float(g.gmin[0]), float(g.gh[0]),
+                                        int(g.n[0]), int(f.ftype), float(f.cutoff),
+                                        float(f.width), float(norm), lper, int(self.groups),
+                                        float(self._avg.t_min), float(self._avg.t_max),
+                                        float(REGROUP_TOL), int(self.every_steps))
+            self._acc_key = key
+        self.compiled.last_step = self._last_step
+        self.bind_compiled(sim)
+        self.compiled_active = True
+        self._pending = None
+        return True
+
+    def bind_compiled(self, sim) -> None:
+        """Before every block of steps: point the accumulator at the particle buffers."""
+        self.compiled.bind(sim.particles.mass, sim.particles.n)
+
+    def start_compiled(self, sim, index) -> None:
+        """At the start of a run: the evaluation of the current state if it is due (the
+        Python trigger's rule: ``step % every_steps == 0``, not twice at one step)."""
+        step = int(sim.engine.step)
+        if step % self.every_steps == 0 and step != self._last_step:
+            self.bind_compiled(sim)
+            sim.engine.call_cg_hook(index)
+            self._last_step = step
+
+    def detach_compiled(self, sim, last_step) -> None:
+        """At the end of a run: collect the evaluation times; ``latest`` becomes the state at
+        the end of the run if it was evaluated there (computed when first read)."""
+        self.compiled_active = False
+        if self.compiled.error:
+            raise ConfigurationError("RuntimeCG: more particles than the accumulator was bound "
+                                     "to (internal error)")
+        self._last_step = int(last_step)
+        self.times.extend(float(t) for t in self.compiled.take_times())
+        if self._last_step == int(sim.engine.step) and self._last_step >= 0:
+            self._pending = (sim, self._last_step)
+
+    @property
+    def latest(self) -> Fields | None:
+        """The last evaluation. Compiled accumulation keeps no snapshots: there it is the state
+        at the end of the last run (if evaluated at that step), coarse-grained when first read
+        while the simulation is still at that step (else the one before)."""
+        p = self._pending
+        if p is not None:
+            sim, step = p
+            self._pending = None
+            if int(sim.engine.step) == step:
+                self._latest = self.evaluate(sim)
+        return self._latest
+
+    @latest.setter
+    def latest(self, value):
+        self._latest = value
+        self._pending = None
+
+    def _compiled_sums(self):
+        """(additive sums, count, time sum) of the compiled accumulation, or None."""
+        if self.compiled is None:
+            return None
+        W, count, tsum = self.compiled.sums()
+        if not count:
+            return None
+        return sums_to_data(W, self.groups), count, tsum
+
     # ------------------------------------------------------------------ results
     @property
     def average(self) -> Fields:
-        """Time average of the evaluations so far (``average="time"``)."""
+        """Time average of the evaluations so far (``average="time"``), compiled and Python
+        evaluations together."""
         if self._avg is None:
             raise ConfigurationError("average: construct RuntimeCG with average='time'")
-        return self._avg.result
+        comp = self._compiled_sums()
+        if comp is None:
+            return self._avg.result
+        data, count, tsum = comp
+        if self._avg.count:
+            py = self._avg._sum
+            data = {k: a + py[k] for k, a in data.items() if k in py}
+            ts = [t for t in self._avg.times if t is not None]
+            count += self._avg.count
+            tsum += float(np.sum(ts))
+        data = {k: a / count for k, a in data.items()}
+        lo, hi = self._avg.t_min, self._avg.t_max
+        return Fields(self.grid, data, time=tsum / count,
+                      meta={"function": repr(self.function), "averaged": count,
+                            "window": (lo, hi), "compiled": True})
 
     @property
     def count(self) -> int:
@@ -510,8 +721,9 @@ class RuntimeCG:
     # ------------------------------------------------------------------ output
     def flush(self) -> None:
         """End of a run: with averaging, (re)write the average to the output files."""
-        if self._avg is not None and self._avg.count:
-            res = self._avg.result
+        comp = self.compiled is not None and self.compiled.sums()[1] > 0
+        if self._avg is not None and (self._avg.count or comp):
+            res = self.average
             for out in (self._stat, self._h5):
                 if out is not None:
                     out.rewrite(res)
