@@ -1281,7 +1281,14 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
 import numpy as np
 
 from pydpm._ext.cg_hook cimport CGView
-from libc.stdlib cimport realloc, free
+from libc.stdlib cimport malloc, realloc, free
+from posix.time cimport clock_gettime, timespec, CLOCK_THREAD_CPUTIME_ID
+
+cdef extern from "cg_moments.h" nogil:
+    void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
+    void cg_outer_add10x5(double* row, const double* tp, const double* v)
+    void cg_outer_add9x6(double* row, const double* tp, const double* v)
+    void cg_pm9(double* bi, double* bj, const double* T)
 
 cdef enum:
     AC_RHO = 0         # density
@@ -1334,7 +1341,13 @@ cdef struct AccState:
     double* times      # times of all evaluations (inside the window or not)
     long long ntimes
     long long tcap
-    int error          # 1: more particles than bound
+    int error          # 1: more particles than bound, 2: bucket out of range
+    # polynomial functions: moments per bucket of particles (see accumulate_body)
+    int A1             # bucket offsets s - lo and hi - s range over 0 .. A1 - 1
+    int mw             # moment row width: nk * 5 (+ 54 with contact stress)
+    double* M          # (nbk, mw) time-summed moments
+    unsigned char* used  # (nbk) bucket touched
+    double seconds     # CPU time spent in accumulate (thread CPU clock)
 
 
 cdef inline double horner5(const double* p, double t) noexcept nogil:
@@ -1346,7 +1359,14 @@ cdef inline double horner6(const double* p, double t) noexcept nogil:
 
 
 cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
-    cdef AccState* s = <AccState*>state
+    cdef timespec t0, t1
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0)
+    accumulate_body(<AccState*>state, vw)
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1)
+    (<AccState*>state).seconds += (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec)
+
+
+cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     cdef int n = vw.n, P = vw.P, Q = vw.Q, G = s.G, dz = s.dz, ft = s.ftype, nk = s.nk
     cdef int k, i, j, m, g, i0, i1, q, gr = s.groups
     cdef int ione = 1
@@ -1376,7 +1396,15 @@ cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
     cdef int dstride[1]
     cdef bint fab = (gr & GR_FABRIC) != 0, cst = (gr & GR_CONTACT) != 0 and P > 0
     cdef bint bnd = (gr & GR_BOUNDARY) != 0 and Q > 0, psi
+    cdef bint poly = ft != GAUSS
+    cdef int A1 = s.A1, mw = s.mw, kb = 5 * nk, lo, hi, key
+    cdef double tp[6]
+    cdef double* mrow
     cdef Py_ssize_t cur = -1
+    cdef int bstride = NA, boff = A_B
+    cdef double* bi
+    cdef double* bj
+    cdef double a0, a1, a2
     # record the time of the evaluation
     if s.ntimes >= s.tcap:
         tnew = <double*>realloc(s.times, (2 * s.tcap + 64) * sizeof(double))
@@ -1396,11 +1424,58 @@ cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
     dstride[0] = 1
     if n == 0:
         return
-    if P and (cst or fab):
+    if P and cst and poly and not fab:
+        # ---- particle pairs, lean loop (polynomial function, no fabric): per-particle sums
+        # -+ f (x) r / r_z in rows of 9 (the moments use the non-compact Phi: no steps)
+        bstride = 9
+        boff = 0
+        for k in range(P):
+            if not vw.pact[k]:
+                continue
+            i = vw.pi[k]
+            j = vw.pj[k]
+            pf = vw.pforce + 3 * k
+            xi = x + 3 * i
+            xj = x + 3 * j
+            r0 = min_image(xi[0] - xj[0], L0)
+            r1 = min_image(xi[1] - xj[1], L1)
+            r2 = min_image(xi[2] - xj[2], L2)
+            rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
+            if fabs(rz) < ctol:
+                T[0] = pf[0] * r0
+                T[1] = pf[0] * r1
+                T[2] = pf[0] * r2
+                T[3] = pf[1] * r0
+                T[4] = pf[1] * r1
+                T[5] = pf[1] * r2
+                T[6] = pf[2] * r0
+                T[7] = pf[2] * r1
+                T[8] = pf[2] * r2
+                za = xi[dz]
+                zb = za - rz
+                line_item(1, &za, &zb, T, AC_CS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
+                          &s.G, dstride, W, NULL, False)
+                continue
+            qz = 1.0 / rz
+            a0 = pf[0] * qz
+            a1 = pf[1] * qz
+            a2 = pf[2] * qz
+            T[0] = a0 * r0
+            T[1] = a0 * r1
+            T[2] = a0 * r2
+            T[3] = a1 * r0
+            T[4] = a1 * r1
+            T[5] = a1 * r2
+            T[6] = a2 * r0
+            T[7] = a2 * r1
+            T[8] = a2 * r2
+            cg_pm9(acc + 9 * i, acc + 9 * j, T)
+    elif P and (cst or fab):
         # ---- particle pairs: per-particle sums (fabric, contact count, -+ f (x) r / r_z)
         # and the steps of the regrouped contact lines
-        for k in range(n):
-            gidx[k] = first_at_or_above(x[3 * k + dz], gmin, gh, ih, G)
+        if not poly:
+            for k in range(n):
+                gidx[k] = first_at_or_above(x[3 * k + dz], gmin, gh, ih, G)
         for m in range(NA):
             si[m] = 0.0
             ci[m] = 0.0
@@ -1463,8 +1538,12 @@ cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
                 cj[A_B + 8] = f2 * r2 * qz
                 for m in range(A_B, NA):
                     ci[m] = -cj[m]
-                # step part tot f (x) r / |r_z| on the grid points z_lo <= z_g < z_hi
-                if rz > 0.0:
+                # step part tot f (x) r / |r_z| on the grid points z_lo <= z_g < z_hi (the
+                # moments of the polynomial functions use the non-compact Phi instead)
+                if poly:
+                    i0 = 0
+                    i1 = 0
+                elif rz > 0.0:
                     i0 = gidx[j]
                     i1 = gidx[i]
                 else:
@@ -1553,11 +1632,60 @@ cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
                     vals[AC_FAB + m] = vol * ai[A_FAB + m]
                 vals[AC_Z] = ai[A_Z]
         if psi or fab:
-            ai = acc + NA * k
+            ai = acc + bstride * k
             for m in range(9):
-                B[m] = ai[A_B + m]
-            for m in range(NA):
+                B[m] = ai[boff + m]
+            for m in range(bstride):
                 ai[m] = 0.0
+        if poly:
+            # moments of the particle's bucket: the particles with the same first grid point
+            # at or above (s), the same first point within reach below (lo) and the same
+            # first point out of reach above (hi) share the polynomial pieces of phi and Phi
+            # on every grid point; sums of value * t^k (t = z - z_s) are converted to grid
+            # values when the sums are read (Accumulator.sums)
+            if ft == HEAVISIDE:
+                # phi jumps at |u| = c: the exact floating-point classification
+                g = first_at_or_above(z, gmin, gh, ih, G)
+                lo = ceil_index((z - c - gmin) * ih, G)
+                while lo > 0 and gmin + (lo - 1) * gh - z > -c:
+                    lo -= 1
+                while lo < G and gmin + lo * gh - z <= -c:
+                    lo += 1
+                hi = ceil_index((z + c - gmin) * ih, G)
+                while hi > 0 and gmin + (hi - 1) * gh - z >= c:
+                    hi -= 1
+                while hi < G and gmin + hi * gh - z < c:
+                    hi += 1
+            else:
+                # phi and Phi are continuous at u = 0 and u = +-c (Lucy, linear): a grid point
+                # within rounding of a piece boundary may be put on either side
+                t = (z - gmin) * ih
+                g = 0 if t <= 0.0 else (G if t >= G else <int>t + 1)
+                u = t - c * ih
+                lo = 0 if u < 0.0 else (G if u >= G else <int>u + 1)
+                u = t + c * ih
+                hi = 0 if u <= 0.0 else (G if u >= G else <int>u + 1)
+            if g - lo >= A1 or hi - g >= A1 or g < lo or hi < g:
+                s.error = 2
+                return
+            key = (g * A1 + (g - lo)) * A1 + (hi - g)
+            s.used[key] = 1
+            mrow = s.M + <Py_ssize_t>key * mw
+            t = z - (gmin + g * gh)
+            tp[0] = 1.0
+            tp[1] = t
+            tp[2] = t * t
+            tp[3] = tp[2] * t
+            tp[4] = tp[2] * tp[2]
+            tp[5] = tp[4] * t
+            # moment-major rows: [t^q value_m] at q * nk + m, then [t^q B_m] at kb + 9 q + m
+            if nk == 10:
+                cg_outer_add10x5(mrow, tp, vals)
+            else:
+                cg_outer_add(mrow, tp, 5, vals, nk)
+            if psi:
+                cg_outer_add9x6(mrow + kb, tp, B)
+            continue
         # grid points with |z_g - z| < c (exactly the ones with a nonzero weight)
         i0 = ceil_index((z - c - gmin) * ih, G)
         while i0 > 0 and gmin + (i0 - 1) * gh - z > -c:
@@ -1604,6 +1732,89 @@ cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
                 row[8] += ps * B[8]
 
 
+cdef void shifted_coef(const double* a, int deg, double sg, double D, double* e) noexcept nogil:
+    """Coefficients e[0..deg] in t of sum_k a[k] (sg (t - D))^k."""
+    cdef int j, k
+    cdef double binom, pw, sk
+    for j in range(deg + 1):
+        e[j] = 0.0
+    sk = 1.0
+    for k in range(deg + 1):
+        # (t - D)^k = sum_j C(k, j) t^j (-D)^(k - j)
+        binom = 1.0
+        pw = 1.0
+        for j in range(k, -1, -1):
+            # j from k down to 0: C(k, j) (-D)^(k - j)
+            e[j] += a[k] * sk * binom * pw
+            pw *= -D
+            binom = binom * j / (k - j + 1.0)
+        sk *= sg
+
+
+cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
+    """Add the grid values of the bucket moments to out (G, NW): on the grid points within
+    reach phi-weighted particle values and Phi-weighted contact sums (Phi = int_-c^u phi, the
+    non-compact cumulative function, so the contact lines need no steps), and beyond reach
+    above the saturated Phi = 2 half."""
+    cdef int G = s.G, A1 = s.A1, nk = s.nk, kb = 5 * s.nk, mw = s.mw, g, a, b, lo, hi, m, j
+    cdef int key, nbk = (G + 1) * A1 * A1, gs
+    cdef bint cst = (s.groups & GR_CONTACT) != 0
+    cdef double D, zs, acc_, half = s.half, norm = s.norm
+    cdef double ep[6]
+    cdef double eq[6]
+    cdef const double* mrow
+    cdef double* row
+    cdef double* sat = NULL
+    if cst:
+        sat = <double*>malloc((G + 1) * 9 * sizeof(double))
+        if sat == NULL:
+            return
+        for j in range((G + 1) * 9):
+            sat[j] = 0.0
+    for key in range(nbk):
+        if not s.used[key]:
+            continue
+        b = key % A1
+        a = (key // A1) % A1
+        gs = key // (A1 * A1)
+        lo = gs - a
+        hi = gs + b
+        mrow = s.M + <Py_ssize_t>key * mw
+        zs = s.gmin + gs * s.gh
+        for g in range(lo, hi):
+            D = (s.gmin + g * s.gh) - zs
+            # |u| = sg (t - D): below the particle (g < s) u < 0
+            shifted_coef(s.pc, 4, 1.0 if g < gs else -1.0, D, ep)
+            row = out + g * NW
+            for m in range(nk):
+                acc_ = 0.0
+                for j in range(5):
+                    acc_ += ep[j] * mrow[j * nk + m]
+                row[m] += norm * acc_
+            if cst:
+                shifted_coef(s.qc, 5, 1.0 if g < gs else -1.0, D, eq)
+                # Phi(u) = half - Q(|u|) below, half + Q(|u|) above
+                if g < gs:
+                    for j in range(6):
+                        eq[j] = -eq[j]
+                eq[0] += half
+                for m in range(9):
+                    acc_ = 0.0
+                    for j in range(6):
+                        acc_ += eq[j] * mrow[kb + 9 * j + m]
+                    row[AC_CS + m] += norm * acc_
+        if cst:
+            for m in range(9):
+                sat[9 * hi + m] += mrow[kb + m]
+    if cst:
+        for m in range(9):
+            acc_ = 0.0
+            for g in range(G):
+                acc_ += sat[9 * g + m]
+                out[g * NW + AC_CS + m] += norm * 2.0 * half * acc_
+        free(sat)
+
+
 cdef class Accumulator:
     """Time sum of the additive CG fields on a 1D grid, accumulated by the engine's step loop.
 
@@ -1620,7 +1831,7 @@ cdef class Accumulator:
     since the last call.
     """
     cdef AccState s
-    cdef object _mass, _acc, _gidx, _W
+    cdef object _mass, _acc, _gidx, _W, _M, _used
     cdef public long long every, last_step
     cdef public bint needs_contacts
 
@@ -1678,9 +1889,20 @@ cdef class Accumulator:
         self._W = np.zeros((G, NW))
         cdef double[:, ::1] Wv = self._W
         self.s.W = &Wv[0, 0]
+        # moments of the polynomial functions: bucket (s, s - lo, hi - s)
+        self.s.A1 = int(cutoff / gh) + 3
+        self.s.mw = 5 * self.s.nk + (54 if groups & GR_CONTACT else 0)
+        nbk = (G + 1) * self.s.A1 * self.s.A1 if ftype != GAUSS else 1
+        self._M = np.zeros((nbk, self.s.mw))
+        self._used = np.zeros(nbk, np.uint8)
+        cdef double[:, ::1] Mv = self._M
+        cdef unsigned char[::1] uv = self._used
+        self.s.M = &Mv[0, 0]
+        self.s.used = &uv[0]
         self.s.count = 0
         self.s.tsum = 0.0
         self.s.error = 0
+        self.s.seconds = 0.0
         self.s.ncap = 0
         self.s.mass = NULL
         self.s.acc = NULL
@@ -1723,10 +1945,58 @@ cdef class Accumulator:
     def error(self):
         return self.s.error
 
+    def accumulate_arrays(self, const double[:, ::1] x, const double[:, ::1] v,
+                          const double[::1] r, const int[::1] pi, const int[::1] pj,
+                          const unsigned char[::1] pact, const double[:, ::1] pforce,
+                          const int[::1] qp, const unsigned char[::1] qact,
+                          const double[:, ::1] qforce, double time, long long step=0):
+        """One evaluation from arrays (as the engine's hook gets them): particles x, v, r (n);
+        pairs pi, pj, pact, pforce (P, 3: force on i); wall contacts qp, qact, qforce (Q, 6:
+        force on the particle, contact point). Call bind(mass, n) first."""
+        cdef CGView vw
+        cdef int n = x.shape[0]
+        if self._mass is None or n > self.s.ncap:
+            raise RuntimeError("Accumulator: bind(mass, n) first")
+        if v.shape[0] < n or r.shape[0] < n:
+            raise ValueError("v and r must have n rows")
+        if pj.shape[0] != pi.shape[0] or pact.shape[0] != pi.shape[0] or \
+                pforce.shape[0] != pi.shape[0] or qact.shape[0] != qp.shape[0] or \
+                qforce.shape[0] != qp.shape[0]:
+            raise ValueError("contact arrays must have matching lengths")
+        if (pforce.shape[0] and pforce.shape[1] != 3) or (qforce.shape[0] and
+                                                           qforce.shape[1] != 6):
+            raise ValueError("pforce must be (P, 3) and qforce (Q, 6)")
+        vw.n = n
+        vw.x = &x[0, 0] if n else NULL
+        vw.v = &v[0, 0] if n else NULL
+        vw.r = &r[0] if n else NULL
+        vw.P = pi.shape[0]
+        vw.pi = &pi[0] if vw.P else NULL
+        vw.pj = &pj[0] if vw.P else NULL
+        vw.pact = &pact[0] if vw.P else NULL
+        vw.pforce = &pforce[0, 0] if vw.P else NULL
+        vw.Q = qp.shape[0]
+        vw.qp = &qp[0] if vw.Q else NULL
+        vw.qact = &qact[0] if vw.Q else NULL
+        vw.qforce = &qforce[0, 0] if vw.Q else NULL
+        vw.time = time
+        vw.step = step
+        with nogil:
+            accumulate(&self.s, &vw)
+
+    @property
+    def seconds(self):
+        """CPU time spent accumulating (s, this thread's CPU clock)."""
+        return self.s.seconds
+
     def sums(self):
-        """(time sum of the fields (G, 40) in the AC_* layout (a copy), count, sum of the
-        times)."""
-        return np.array(self._W), int(self.s.count), float(self.s.tsum)
+        """(time sum of the fields (G, 40) in the AC_* layout, count, sum of the times)."""
+        out = np.array(self._W)
+        cdef double[:, ::1] ov = out
+        if self.s.ftype != GAUSS:
+            with nogil:
+                moments_to_grid(&self.s, &ov[0, 0])
+        return out, int(self.s.count), float(self.s.tsum)
 
     def take_times(self):
         """Times of the evaluations since the last call (inside the window or not)."""
