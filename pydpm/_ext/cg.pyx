@@ -1286,9 +1286,8 @@ from posix.time cimport clock_gettime, timespec, CLOCK_THREAD_CPUTIME_ID
 
 cdef extern from "cg_moments.h" nogil:
     void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
-    void cg_outer_add10x5(double* row, const double* tp, const double* v)
-    void cg_outer_add9x6(double* row, const double* tp, const double* v)
-    void cg_pm9(double* bi, double* bj, const double* T)
+    void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
+    void cg_pm10(double* bi, double* bj, const double* T)
 
 cdef enum:
     AC_RHO = 0         # density
@@ -1344,7 +1343,7 @@ cdef struct AccState:
     int error          # 1: more particles than bound, 2: bucket out of range
     # polynomial functions: moments per bucket of particles (see accumulate_body)
     int A1             # bucket offsets s - lo and hi - s range over 0 .. A1 - 1
-    int mw             # moment row width: nk * 5 (+ 54 with contact stress)
+    int mw             # moment row width: nk * 5 (+ 60 with contact stress: 6 x (9 + 1 pad))
     double* M          # (nbk, mw) time-summed moments
     unsigned char* used  # (nbk) bucket touched
     double seconds     # CPU time spent in accumulate (thread CPU clock)
@@ -1389,8 +1388,8 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     cdef double cj[NA]
     cdef double si[NA]
     cdef double vals[19]
-    cdef double B[9]
-    cdef double T[9]
+    cdef double B[10]
+    cdef double T[10]
     cdef double za, zb
     cdef double* tnew
     cdef int dstride[1]
@@ -1427,8 +1426,9 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     if P and cst and poly and not fab:
         # ---- particle pairs, lean loop (polynomial function, no fabric): per-particle sums
         # -+ f (x) r / r_z in rows of 9 (the moments use the non-compact Phi: no steps)
-        bstride = 9
+        bstride = 10
         boff = 0
+        T[9] = 0.0
         for k in range(P):
             if not vw.pact[k]:
                 continue
@@ -1469,7 +1469,7 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             T[6] = a2 * r0
             T[7] = a2 * r1
             T[8] = a2 * r2
-            cg_pm9(acc + 9 * i, acc + 9 * j, T)
+            cg_pm10(acc + 10 * i, acc + 10 * j, T)
     elif P and (cst or fab):
         # ---- particle pairs: per-particle sums (fabric, contact count, -+ f (x) r / r_z)
         # and the steps of the regrouped contact lines
@@ -1680,11 +1680,12 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             tp[5] = tp[4] * t
             # moment-major rows: [t^q value_m] at q * nk + m, then [t^q B_m] at kb + 9 q + m
             if nk == 10:
-                cg_outer_add10x5(mrow, tp, vals)
+                cg_outer_add10(mrow, tp, 5, vals)
             else:
                 cg_outer_add(mrow, tp, 5, vals, nk)
             if psi:
-                cg_outer_add9x6(mrow + kb, tp, B)
+                B[9] = 0.0
+                cg_outer_add10(mrow + kb, tp, 6, B)
             continue
         # grid points with |z_g - z| < c (exactly the ones with a nonzero weight)
         i0 = ceil_index((z - c - gmin) * ih, G)
@@ -1801,7 +1802,7 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
                 for m in range(9):
                     acc_ = 0.0
                     for j in range(6):
-                        acc_ += eq[j] * mrow[kb + 9 * j + m]
+                        acc_ += eq[j] * mrow[kb + 10 * j + m]
                     row[AC_CS + m] += norm * acc_
         if cst:
             for m in range(9):
@@ -1891,7 +1892,7 @@ cdef class Accumulator:
         self.s.W = &Wv[0, 0]
         # moments of the polynomial functions: bucket (s, s - lo, hi - s)
         self.s.A1 = int(cutoff / gh) + 3
-        self.s.mw = 5 * self.s.nk + (54 if groups & GR_CONTACT else 0)
+        self.s.mw = 5 * self.s.nk + (60 if groups & GR_CONTACT else 0)
         nbk = (G + 1) * self.s.A1 * self.s.A1 if ftype != GAUSS else 1
         self._M = np.zeros((nbk, self.s.mw))
         self._used = np.zeros(nbk, np.uint8)
