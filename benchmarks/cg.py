@@ -17,10 +17,12 @@ Measured for Lucy functions of cutoff c = (1 ... 6) d on a Z profile and an XYZ 
 Run: ``python benchmarks/cg.py`` (writes ``benchmarks/out/cg.png`` and prints a table).
 
 Runtime mode, ``python benchmarks/cg.py --runtime``: the cost of a :class:`pydpm.cg.RuntimeCG`
-on a Z grid of 100 points (Lucy, cutoff one diameter) evaluated every step of a 10^4-particle
-settled packing, as ``(time per step with CG) / (time per step without CG) - 1``, measured in
-one invocation (variants interleaved, least CPU time over the rounds), with the parts: recording
-contacts every step (and running in one-step blocks), the kinetic fields only, one evaluation.
+(``average="time"``, evaluated every step: the compiled accumulation in the engine's step loop)
+on a Z grid of 100 points (Lucy and Gaussian of cutoff one diameter) on a 10^4-particle settled
+packing, as ``(time per step with CG) / (time per step without CG) - 1``, measured in one
+invocation (variants interleaved, least CPU time over the rounds): the light contact records and
+hook call alone, density/velocity/kinetic stress, plus contact stress, all fields, and the
+Python-level path for comparison; writes ``docs/charts/cg_runtime.png``.
 """
 from __future__ import annotations
 
@@ -160,21 +162,56 @@ def main():
     print("wrote", os.path.join(out, "cg.png"))
 
 
-def runtime(n=10_000, npoints=100, rounds=5, steps=20):
+LABELS = {"record": "light records + hook only",
+          "lucy_kinetic": "Lucy: density, velocity, kinetic stress",
+          "lucy": "Lucy: + contact stress",
+          "lucy_all": "Lucy: all fields",
+          "gauss_kinetic": "Gaussian: density, velocity, kinetic stress",
+          "gauss": "Gaussian: + contact stress",
+          "python": "Python path (compiled=False), all fields"}
+
+
+def runtime(n=10_000, npoints=100, rounds=5, steps=20, chart=True):
     from pydpm.cg import runtime as rt
 
     r = rt.benchmark(n=n, npoints=npoints, rounds=rounds, steps=steps)
-    print(f"runtime CG: {r['n']} particles, {r['contacts_count']} contacts, Z grid of "
-          f"{npoints} points, Lucy cutoff 2 mm (one diameter), evaluated every step")
-    print(f"  time step without CG             {1e3 * r['step']:8.3f} ms")
-    print(f"  + recording contacts every step  {1e3 * r['step_record']:8.3f} ms  "
-          f"(+{100 * r['fraction_record']:.0f} %)")
-    print(f"  + RuntimeCG, kinetic fields only {1e3 * r['step_with_cg_kinetic']:8.3f} ms  "
-          f"(+{100 * r['fraction_kinetic']:.0f} %)")
-    print(f"  + RuntimeCG, all fields          {1e3 * r['step_with_cg']:8.3f} ms  "
-          f"(+{100 * r['fraction']:.0f} %)")
-    print(f"  one evaluation (recorded state)  {1e3 * r['cg']:8.3f} ms")
-    print(f"fraction = step_with_cg / step - 1 = {r['fraction']:.3f} (target < 0.2)")
+    print(f"runtime CG: {r['n']} particles, {r['contacts_count']} contacts, "
+          f"{r['wall_contacts_count']} wall contacts, Z grid of {npoints} points, cutoff 2 mm "
+          f"(one diameter; Gaussian width 2/3 mm), evaluated every step, time-averaged "
+          f"(compiled accumulation in the engine's step loop)")
+    print(f"  time step without CG {1e3 * r['step']:8.3f} ms")
+    for k, label in LABELS.items():
+        if k not in r:
+            continue
+        acc = f"   accumulate {1e3 * r['acc_' + k]:6.3f} ms" if "acc_" + k in r else ""
+        print(f"  {label:44s} {1e3 * r[k]:8.3f} ms  ({100 * r['fraction_' + k]:+6.1f} %){acc}")
+    print(f"target: < +20 %; Lucy (density, velocity, kinetic + contact stress): "
+          f"{100 * r['fraction_lucy']:+.1f} %, Gaussian: {100 * r['fraction_gauss']:+.1f} %")
+    if chart:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        keys = [k for k in LABELS if k in r]
+        fig, ax = plt.subplots(figsize=(8, 3.6))
+        vals = [100 * r["fraction_" + k] for k in keys]
+        ax.barh(range(len(keys)), vals, color=["0.6" if k == "record" else
+                                               ("C3" if k == "python" else "C0")
+                                               for k in keys])
+        ax.axvline(20, color="k", ls="--", lw=1)
+        ax.text(21, len(keys) - 0.6, "target 20 %", fontsize=8)
+        ax.set_yticks(range(len(keys)), [LABELS[k] for k in keys], fontsize=8)
+        ax.invert_yaxis()
+        for i, v in enumerate(vals):
+            ax.text(v + 1, i, f"{v:+.0f} %", va="center", fontsize=8)
+        ax.set_xlabel("extra CPU time per step (% of a step without CG)")
+        ax.set_title(f"runtime CG every step: {r['n']} particles, Z grid of {npoints} points "
+                     f"(step {1e3 * r['step']:.1f} ms)", fontsize=9)
+        fig.tight_layout()
+        out = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs",
+                           "charts", "cg_runtime.png")
+        fig.savefig(out, dpi=110)
+        print("wrote", out)
     return r
 
 

@@ -752,18 +752,6 @@ class RuntimeCG:
         return f"RuntimeCG({self.grid!r}, {self.function!r}, {trig})"
 
 
-class _RecordOnly:
-    """A writer that only makes the engine record contacts every step (cost of recording)."""
-
-    needs_simulation = True
-    needs_contacts = True
-    every_steps = 1
-    every = None
-
-    def write_simulation(self, sim):
-        pass
-
-
 def benchmark_scene(n=10_000, seed=0, settle_steps=100):
     """The benchmark scene: ``n`` beads (r = 1 mm) on a slightly compressed lattice, 20 x 20 per
     layer, on a plane base in a box periodic in x and y, after ``settle_steps`` steps (about 3
@@ -793,30 +781,51 @@ def benchmark_scene(n=10_000, seed=0, settle_steps=100):
     return sim
 
 
-def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, sim=None):
-    """Cost of a runtime CG evaluated every step on a Z grid, relative to a time step.
+BENCH_FIELDS = ("density", "velocity", "kinetic_stress", "contact_stress")
+
+
+def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, sim=None,
+              python_path=True):
+    """Cost of runtime CG evaluated every step on a Z grid, relative to a time step.
 
     Scene :func:`benchmark_scene` (or ``sim``); grid ``Grid("Z", domain=sim.domain,
-    n=npoints)``, ``Lucy(cutoff)``. The variants are run ``rounds`` times, interleaved, each
-    for ``steps`` steps; CPU time per step (``time.process_time``), the least over the rounds
-    (robust on a shared machine). Returns a dict: ``step`` (no writer), ``step_record`` (a
-    writer that only makes the engine record contacts every step), ``step_with_cg``
-    (RuntimeCG with all fields every step), ``step_with_cg_kinetic`` (``contacts=False``),
-    ``cg`` (one evaluation of the recorded state), ``fraction = step_with_cg / step - 1``
-    (the target is < 0.2), ``fraction_record``, ``fraction_kinetic``. Run it with
-    ``python benchmarks/cg.py --runtime``.
+    n=npoints)``; Lucy of cutoff ``cutoff`` and the Gaussian of the same cutoff (width
+    cutoff/3). Every variant is a :class:`RuntimeCG` with ``every_steps=1`` and
+    ``average="time"`` (the compiled accumulation in the engine's step loop), fields
+    ``BENCH_FIELDS`` (density, velocity, kinetic and contact stress) unless said otherwise.
+    The variants are run ``rounds`` times, interleaved, each for ``steps`` steps; CPU time per
+    step (``time.process_time``), the least over the rounds (robust on a shared machine).
+
+    Returns a dict of seconds per step: ``step`` (no CG), ``record`` (light contact records
+    and the hook call every step, nothing accumulated: an empty time window), ``lucy``,
+    ``lucy_kinetic`` (density, velocity, kinetic stress: no contacts recorded), ``lucy_all``
+    (every field: also boundary stress and traction, fabric, coordination, volume fraction),
+    ``gauss``, ``gauss_kinetic``, and with ``python_path`` ``python`` (the Python-level
+    evaluation every step: ``compiled=False``, all fields, one-step blocks); ``fraction_X =
+    X / step - 1`` for each (the target is < 0.2), ``acc_X`` the CPU time of one compiled
+    accumulation (s), ``n`` and ``contacts_count``. Run it with ``python benchmarks/cg.py
+    --runtime``.
     """
     import time as _t
 
-    from .functions import Lucy
+    from .functions import Gaussian, Lucy
 
     if sim is None:
         sim = benchmark_scene(n, seed)
     grid = Grid("Z", domain=sim.domain, n=npoints)
-    full = RuntimeCG(grid, Lucy(cutoff))
-    kin = RuntimeCG(grid, Lucy(cutoff), contacts=False)
-    variants = {"step": None, "step_record": _RecordOnly(), "step_with_cg": full,
-                "step_with_cg_kinetic": kin}
+    kin = ("density", "velocity", "kinetic_stress")
+    variants = {
+        "step": None,
+        "record": RuntimeCG(grid, Lucy(cutoff), average="time", fields=BENCH_FIELDS,
+                            t_min=math.inf),
+        "lucy": RuntimeCG(grid, Lucy(cutoff), average="time", fields=BENCH_FIELDS),
+        "lucy_kinetic": RuntimeCG(grid, Lucy(cutoff), average="time", fields=kin),
+        "lucy_all": RuntimeCG(grid, Lucy(cutoff), average="time"),
+        "gauss": RuntimeCG(grid, Gaussian(cutoff / 3), average="time", fields=BENCH_FIELDS),
+        "gauss_kinetic": RuntimeCG(grid, Gaussian(cutoff / 3), average="time", fields=kin),
+    }
+    if python_path:
+        variants["python"] = RuntimeCG(grid, Lucy(cutoff), compiled=False, average="time")
     res = {k: math.inf for k in variants}
     sim.run(steps=2, progress=False)
     for _ in range(rounds):
@@ -828,19 +837,15 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
             res[name] = min(res[name], (_t.process_time() - t0) / steps)
             if w is not None:
                 sim.writers.remove(w)
-    sim.contacts()
-    ev = math.inf
-    for _ in range(rounds):
-        t0 = _t.process_time()
-        for _ in range(steps):
-            full.evaluate(sim)
-        ev = min(ev, (_t.process_time() - t0) / steps)
-    res["cg"] = ev
-    res["n"] = sim.particles.n
-    res["contacts_count"] = int(sum(np.asarray(a).sum() for a in
-                                    (sim.engine.cg_records()[2], sim.engine.cg_records()[6])))
     base = res["step"]
-    res["fraction"] = res["step_with_cg"] / base - 1.0
-    res["fraction_record"] = res["step_record"] / base - 1.0
-    res["fraction_kinetic"] = res["step_with_cg_kinetic"] / base - 1.0
+    for name, w in variants.items():
+        if w is None:
+            continue
+        res["fraction_" + name] = res[name] / base - 1.0
+        if w.compiled is not None and w.count:
+            res["acc_" + name] = w.compiled.seconds / w.count
+    res["n"] = sim.particles.n
+    c = sim.contacts()
+    res["contacts_count"] = int((c["j"] >= 0).sum())
+    res["wall_contacts_count"] = int((c["j"] < 0).sum())
     return res
