@@ -29,21 +29,43 @@ Output as it goes (``file=`` text in the ``.stat`` format of :func:`pydpm.cg.wri
 appended; with ``average="time"`` the files hold the time average over the evaluations in
 ``[t_min, t_max]``, rewritten at the end of every ``sim.run`` (``flush``) and on ``close()``.
 
-How it is computed (no selection, Cartesian or O grid): one compiled nogil pass
+How it is computed. **Compiled accumulation** (``average="time"``, no ``keep``, no selection,
+a 1D Cartesian grid whose axis is not periodic, no gradients, ``every_steps``, a serial run):
+``Simulation.run`` installs the object's :class:`pydpm._ext.cg.Accumulator` as a hook of the
+engine's compiled step loop (``pydpm/_ext/cg_hook.pxd``); after every ``every_steps``-th step
+the engine calls it without the GIL and without returning to Python, and Python reads the time
+sums at the end of the run (``average``, ``times``, the files). The force pass of an evaluated
+step writes light records (active flag and force of each pair; force and contact point of each
+wall contact), only if a requested field needs contacts. Only the field groups the ``fields``
+names need are computed (e.g. ``fields=("density", "velocity", "kinetic_stress")`` records no
+contacts). Polynomial functions (Lucy, linear, Heaviside) accumulate per *bucket* of particles
+(same first grid point at or above, same first point within reach below and above) the moments
+``sum value * t^q`` (``t`` = height above the bucket's grid point; q < 5 for particle values,
+q < 6 for the contact sums ``-+ f (x) r / r_z`` weighted with the non-compact cumulative
+function Phi), exactly; the grid values follow from the moments when read, so an evaluation
+costs O(particles + contacts) independent of the grid. The Gaussian scatters each particle on
+the grid points within reach (a product recurrence for exp, erf for Phi) plus the steps of the
+contact lines. Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) and wall contacts are
+scattered directly with the exact line integrals. The time average equals the mean of
+:meth:`CG.evaluate` on every evaluated step's ``sim.contacts()`` to round-off
+(``tests/test_cg_compiled.py``), and the trajectory is unchanged. ``latest`` is then the state at
+the end of the run (coarse-grained when read), ``keep`` and ``series`` are unavailable.
+
+**Python-level evaluation** (everything else: snapshots, selections, 2D/3D and cylindrical grids,
+gradients, ``every`` in seconds, MPI): on the trigger, one compiled nogil pass
 (:func:`pydpm._ext.cg.runtime_sum`) reads the engine's records of the last step through
-``Engine.cg_records()`` (views, no dict, no copies) and the particle arrays: fabric and contact
-counts are summed per particle, and on a 1D grid (resolved axis not periodic) each contact's
-line integral is regrouped exactly into per-particle sums scattered with the particle (the
-1D cumulative function) plus a step on the grid points between its ends, so that a contact costs
-O(1); buffers are kept on the CG object. Selections and cylindrical grids use the general
+``Engine.cg_records()`` and the particle arrays (Cartesian and O grids without selection; on a
+1D grid each contact's line integral is regrouped exactly into per-particle sums plus a step on
+the grid points between its ends); selections and cylindrical grids use the general
 :meth:`CG.evaluate` on ``sim.contacts()``.
 
-Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 2.7 x 10^4 contacts, Z grid of
-100 points, Lucy cutoff one diameter, CPU time on the shared 2-core development machine at load
-~13): a time step 4.5 ms; recording contacts and running in one-step blocks alone +11-18 %; one
-evaluation ~4 ms (particle pass ~1.4 ms, contacts ~2 ms; ~44 ms before the fused kernel);
-evaluating every step costs ~+120 % of a step (kinetic fields only ~+50 %), not the 20 % aimed
-at: for every-step use evaluate every few steps or use ``contacts=False``.
+Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 2.5 x 10^4 contacts, Z grid of
+100 points, cutoff one diameter, every step, CPU time on the shared 2-core development machine
+at load ~6-9; the ratios vary by ~+-10 points between invocations): a time step ~4 ms; light
+records and the hook call alone +9 %; Lucy with density, velocity and kinetic stress +3..17 %
+(under the 20 % aimed at); Lucy with contact stress too +40..60 % (one accumulation ~1.6 ms);
+Lucy with every field +80..100 %; Gaussian +41 % (kinetic) and +124..140 % (with contact
+stress); the Python-level path with every field +134 % (one-step blocks).
 """
 from __future__ import annotations
 
@@ -418,7 +440,8 @@ class RuntimeCG:
     hdf5 : str, optional
         HDF5 output.
     fields : sequence of str
-        Fields written to the text file (additive or derived names).
+        Fields written to the text file (additive or derived names). The compiled accumulation
+        computes only the additive fields these names need.
     gradients : bool
         Also compute analytic gradients (Cartesian grids), e.g. ``stress_divergence``.
     keep : bool
@@ -429,11 +452,16 @@ class RuntimeCG:
         Time window of the average (s).
     periodic : 3 bools, optional
         Periodic axes for branch vectors; default the simulation's.
+    compiled : None, True or False
+        Accumulate in the engine's compiled step loop (see the module docstring): ``None``
+        where it applies, ``True`` to require it (``ConfigurationError`` naming the reason
+        where it does not, raised when a run starts), ``False`` for the Python-level path.
 
     Attributes
     ----------
     latest : Fields or None
-        The last evaluation (``latest.density``, ``latest.stress`` ...).
+        The last evaluation (``latest.density``, ``latest.stress`` ...); with the compiled
+        accumulation the state at the end of the last run.
     times : list of float
         Times of all evaluations (s).
     average : Fields
@@ -441,7 +469,8 @@ class RuntimeCG:
     snapshots : list of Fields
         All evaluations (``keep=True`` only).
     seconds : float
-        Wall-clock time spent in evaluations (s).
+        Wall-clock time spent in Python-level evaluations (s); the compiled accumulation's CPU
+        time is ``compiled.seconds``.
     """
 
     needs_simulation = True
