@@ -1347,11 +1347,109 @@ cdef extern from *:
     #endif
     }
     #endif
+
+    static inline double cg_min_image(double d, double L)
+    {
+        if (L > 0.0 && (d > 0.5 * L || d < -0.5 * L))
+            return d - L * nearbyint(d / L);
+        return d;
+    }
+
+    /* The lean pair loop of the polynomial path: for every active pair with |r_z| >= ctol,
+       acc[i] -= f (x) r / r_z and acc[j] += f (x) r / r_z (rows of 10, the last one padding).
+       The pairs are sorted by i: i's share is summed in registers while i repeats (no chain
+       of read-modify-writes through memory). The indices of the pairs with |r_z| < ctol are
+       written to direct[]; returns their number. */
+    static int cg_pair_sums(int P, const int *__restrict pi, const int *__restrict pj,
+                            const unsigned char *__restrict pact, const double *__restrict pf,
+                            const double *__restrict x, double L0, double L1, double L2, int dz,
+                            double ctol, double *__restrict acc, int *__restrict direct)
+    {
+        int nd = 0, cur = -1;
+    #if defined(__SSE2__)
+        __m128d s0 = _mm_setzero_pd(), s1 = s0, s2 = s0, s3 = s0, s4 = s0;
+    #else
+        double sv[10] = {0};
+    #endif
+        for (int k = 0; k < P; k++) {
+            if (!pact[k])
+                continue;
+            const int i = pi[k], j = pj[k];
+            const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pf + 3 * k;
+            const double r0 = cg_min_image(xi[0] - xj[0], L0);
+            const double r1 = cg_min_image(xi[1] - xj[1], L1);
+            const double r2 = cg_min_image(xi[2] - xj[2], L2);
+            const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
+            if (fabs(rz) < ctol) {
+                direct[nd++] = k;
+                continue;
+            }
+            const double qz = 1.0 / rz;
+            const double a0 = f[0] * qz, a1 = f[1] * qz, a2 = f[2] * qz;
+    #if defined(__SSE2__)
+            const __m128d t0 = _mm_set_pd(a0 * r1, a0 * r0), t1 = _mm_set_pd(a1 * r0, a0 * r2);
+            const __m128d t2 = _mm_set_pd(a1 * r2, a1 * r1), t3 = _mm_set_pd(a2 * r1, a2 * r0);
+            const __m128d t4 = _mm_set_pd(0.0, a2 * r2);
+            if (i != cur) {
+                if (cur >= 0) {
+                    double *a = acc + 10 * cur;
+                    _mm_storeu_pd(a, _mm_add_pd(_mm_loadu_pd(a), s0));
+                    _mm_storeu_pd(a + 2, _mm_add_pd(_mm_loadu_pd(a + 2), s1));
+                    _mm_storeu_pd(a + 4, _mm_add_pd(_mm_loadu_pd(a + 4), s2));
+                    _mm_storeu_pd(a + 6, _mm_add_pd(_mm_loadu_pd(a + 6), s3));
+                    _mm_storeu_pd(a + 8, _mm_add_pd(_mm_loadu_pd(a + 8), s4));
+                }
+                cur = i;
+                s0 = _mm_setzero_pd(); s1 = s0; s2 = s0; s3 = s0; s4 = s0;
+            }
+            s0 = _mm_sub_pd(s0, t0); s1 = _mm_sub_pd(s1, t1); s2 = _mm_sub_pd(s2, t2);
+            s3 = _mm_sub_pd(s3, t3); s4 = _mm_sub_pd(s4, t4);
+            double *b = acc + 10 * j;
+            _mm_storeu_pd(b, _mm_add_pd(_mm_loadu_pd(b), t0));
+            _mm_storeu_pd(b + 2, _mm_add_pd(_mm_loadu_pd(b + 2), t1));
+            _mm_storeu_pd(b + 4, _mm_add_pd(_mm_loadu_pd(b + 4), t2));
+            _mm_storeu_pd(b + 6, _mm_add_pd(_mm_loadu_pd(b + 6), t3));
+            _mm_storeu_pd(b + 8, _mm_add_pd(_mm_loadu_pd(b + 8), t4));
+    #else
+            const double t[10] = {a0 * r0, a0 * r1, a0 * r2, a1 * r0, a1 * r1, a1 * r2,
+                                  a2 * r0, a2 * r1, a2 * r2, 0.0};
+            if (i != cur) {
+                if (cur >= 0)
+                    for (int m = 0; m < 10; m++)
+                        acc[10 * cur + m] += sv[m];
+                cur = i;
+                for (int m = 0; m < 10; m++)
+                    sv[m] = 0.0;
+            }
+            for (int m = 0; m < 10; m++) {
+                sv[m] -= t[m];
+                acc[10 * j + m] += t[m];
+            }
+    #endif
+        }
+        if (cur >= 0) {
+    #if defined(__SSE2__)
+            double *a = acc + 10 * cur;
+            _mm_storeu_pd(a, _mm_add_pd(_mm_loadu_pd(a), s0));
+            _mm_storeu_pd(a + 2, _mm_add_pd(_mm_loadu_pd(a + 2), s1));
+            _mm_storeu_pd(a + 4, _mm_add_pd(_mm_loadu_pd(a + 4), s2));
+            _mm_storeu_pd(a + 6, _mm_add_pd(_mm_loadu_pd(a + 6), s3));
+            _mm_storeu_pd(a + 8, _mm_add_pd(_mm_loadu_pd(a + 8), s4));
+    #else
+            for (int m = 0; m < 10; m++)
+                acc[10 * cur + m] += sv[m];
+    #endif
+        }
+        return nd;
+    }
     """
 cdef extern from * nogil:
     void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
     void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
     void cg_pm10(double* bi, double* bj, const double* T)
+    int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
+                     const double* pf, const double* x, double L0, double L1, double L2, int dz,
+                     double ctol, double* acc, int* direct)
 
 cdef enum:
     AC_RHO = 0         # density
@@ -1411,6 +1509,8 @@ cdef struct AccState:
     double* M          # (nbk, mw) time-summed moments
     unsigned char* used  # (nbk) bucket touched
     double seconds     # CPU time spent in accumulate (thread CPU clock)
+    int* direct        # pair indices scattered directly (|r_z| < ctol), capacity dcap
+    int dcap
 
 
 cdef inline double horner5(const double* p, double t) noexcept nogil:
@@ -1456,6 +1556,8 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     cdef double T[10]
     cdef double za, zb
     cdef double* tnew
+    cdef int* dnew
+    cdef int nd
     cdef int dstride[1]
     cdef bint fab = (gr & GR_FABRIC) != 0, cst = (gr & GR_CONTACT) != 0 and P > 0
     cdef bint bnd = (gr & GR_BOUNDARY) != 0 and Q > 0, psi
@@ -1493,47 +1595,38 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         bstride = 10
         boff = 0
         T[9] = 0.0
-        for k in range(P):
-            if not vw.pact[k]:
-                continue
-            i = vw.pi[k]
-            j = vw.pj[k]
+        if s.dcap < P:
+            dnew = <int*>realloc(s.direct, P * sizeof(int))
+            if dnew == NULL:
+                s.error = 3
+                return
+            s.direct = dnew
+            s.dcap = P
+        nd = cg_pair_sums(P, vw.pi, vw.pj, vw.pact, vw.pforce, x, L0, L1, L2, dz, ctol, acc,
+                          s.direct)
+        for q in range(nd):
+            # nearly perpendicular to the grid axis: the line integral scattered directly
+            k = s.direct[q]
             pf = vw.pforce + 3 * k
-            xi = x + 3 * i
-            xj = x + 3 * j
+            xi = x + 3 * vw.pi[k]
+            xj = x + 3 * vw.pj[k]
             r0 = min_image(xi[0] - xj[0], L0)
             r1 = min_image(xi[1] - xj[1], L1)
             r2 = min_image(xi[2] - xj[2], L2)
             rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
-            if fabs(rz) < ctol:
-                T[0] = pf[0] * r0
-                T[1] = pf[0] * r1
-                T[2] = pf[0] * r2
-                T[3] = pf[1] * r0
-                T[4] = pf[1] * r1
-                T[5] = pf[1] * r2
-                T[6] = pf[2] * r0
-                T[7] = pf[2] * r1
-                T[8] = pf[2] * r2
-                za = xi[dz]
-                zb = za - rz
-                line_item(1, &za, &zb, T, AC_CS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
-                          &s.G, dstride, W, NULL, False)
-                continue
-            qz = 1.0 / rz
-            a0 = pf[0] * qz
-            a1 = pf[1] * qz
-            a2 = pf[2] * qz
-            T[0] = a0 * r0
-            T[1] = a0 * r1
-            T[2] = a0 * r2
-            T[3] = a1 * r0
-            T[4] = a1 * r1
-            T[5] = a1 * r2
-            T[6] = a2 * r0
-            T[7] = a2 * r1
-            T[8] = a2 * r2
-            cg_pm10(acc + 10 * i, acc + 10 * j, T)
+            T[0] = pf[0] * r0
+            T[1] = pf[0] * r1
+            T[2] = pf[0] * r2
+            T[3] = pf[1] * r0
+            T[4] = pf[1] * r1
+            T[5] = pf[1] * r2
+            T[6] = pf[2] * r0
+            T[7] = pf[2] * r1
+            T[8] = pf[2] * r2
+            za = xi[dz]
+            zb = za - rz
+            line_item(1, &za, &zb, T, AC_CS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
+                      &s.G, dstride, W, NULL, False)
     elif P and (cst or fab):
         # ---- particle pairs: per-particle sums (fabric, contact count, -+ f (x) r / r_z)
         # and the steps of the regrouped contact lines
@@ -1901,6 +1994,8 @@ cdef class Accumulator:
     cdef public bint needs_contacts
 
     def __cinit__(self):
+        self.s.direct = NULL
+        self.s.dcap = 0
         self.s.times = NULL
         self.s.tcap = 0
         self.s.ntimes = 0
@@ -1974,6 +2069,9 @@ cdef class Accumulator:
         self.s.gidx = NULL
 
     def __dealloc__(self):
+        if self.s.direct != NULL:
+            free(self.s.direct)
+            self.s.direct = NULL
         if self.s.times != NULL:
             free(self.s.times)
             self.s.times = NULL
