@@ -1589,6 +1589,7 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     dstride[0] = 1
     if n == 0:
         return
+    B[9] = 0.0
     if P and cst and poly and not fab:
         # ---- particle pairs, lean loop (polynomial function, no fabric): per-particle sums
         # -+ f (x) r / r_z in rows of 9 (the moments use the non-compact Phi: no steps)
@@ -1870,24 +1871,18 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             else:
                 wgt = norm * horner5(s.pc, t)
             row = W + g * NW
-            for m in range(nk):
-                row[m] += wgt * vals[m]
+            if nk == 10:
+                cg_outer_add10(row, &wgt, 1, vals)
+            else:
+                cg_outer_add(row, &wgt, 1, vals, nk)
             if psi:
                 if ft == GAUSS:
                     ps = gc * erf(t * sq) - half
                 else:
                     ps = horner6(s.qc, t) - half
                 ps = norm * ps if u >= 0.0 else -norm * ps
-                row = row + AC_CS
-                row[0] += ps * B[0]
-                row[1] += ps * B[1]
-                row[2] += ps * B[2]
-                row[3] += ps * B[3]
-                row[4] += ps * B[4]
-                row[5] += ps * B[5]
-                row[6] += ps * B[6]
-                row[7] += ps * B[7]
-                row[8] += ps * B[8]
+                # B[9] = 0: the padding adds nothing to the next column
+                cg_outer_add10(row + AC_CS, &ps, 1, B)
 
 
 cdef void shifted_coef(const double* a, int deg, double sg, double D, double* e) noexcept nogil:
