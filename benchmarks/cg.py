@@ -171,7 +171,7 @@ LABELS = {"record": "light records + hook only",
           "python": "Python path (compiled=False), all fields"}
 
 
-def runtime(n=10_000, npoints=100, rounds=5, steps=20, chart=True):
+def runtime(n=10_000, npoints=100, rounds=9, steps=30, chart=True):
     from pydpm.cg import runtime as rt
 
     r = rt.benchmark(n=n, npoints=npoints, rounds=rounds, steps=steps)
@@ -183,7 +183,8 @@ def runtime(n=10_000, npoints=100, rounds=5, steps=20, chart=True):
     for k, label in LABELS.items():
         if k not in r:
             continue
-        acc = f"   accumulate {1e3 * r['acc_' + k]:6.3f} ms" if "acc_" + k in r else ""
+        acc = (f"   accumulate {1e3 * r['acc_' + k]:6.3f} ms "
+               f"({100 * r['acc_' + k] / r['step']:5.1f} % of a step)") if "acc_" + k in r else ""
         print(f"  {label:44s} {1e3 * r[k]:8.3f} ms  ({100 * r['fraction_' + k]:+6.1f} %){acc}")
     print(f"target: < +20 %; Lucy (density, velocity, kinetic + contact stress): "
           f"{100 * r['fraction_lucy']:+.1f} %, Gaussian: {100 * r['fraction_gauss']:+.1f} %")

@@ -59,13 +59,14 @@ gradients, ``every`` in seconds, MPI): on the trigger, one compiled nogil pass
 the grid points between its ends); selections and cylindrical grids use the general
 :meth:`CG.evaluate` on ``sim.contacts()``.
 
-Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 2.5 x 10^4 contacts, Z grid of
+Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 1.9-2.5 x 10^4 contacts, Z grid of
 100 points, cutoff one diameter, every step, CPU time on the shared 2-core development machine
-at load ~6-9; the ratios vary by ~+-10 points between invocations): a time step ~4 ms; light
-records and the hook call alone +9 %; Lucy with density, velocity and kinetic stress +3..17 %
-(under the 20 % aimed at); Lucy with contact stress too +40..60 % (one accumulation ~1.6 ms);
-Lucy with every field +80..100 %; Gaussian +41 % (kinetic) and +124..140 % (with contact
-stress); the Python-level path with every field +134 % (one-step blocks).
+at load ~5-9; the ratios vary by ~+-10 points between invocations): a time step 3.2-4.3 ms;
+light records and the hook call alone +3..10 %; Lucy with density, velocity and kinetic stress
++2..19 % (one accumulation 0.36-0.41 ms, 10-12 % of a step: under the 20 % aimed at); Lucy with
+contact stress too +33..68 % (accumulation 1.4-1.6 ms, 37-46 % of a step: not under 20 %); Lucy
+with every field +80..107 %; Gaussian +30..39 % (kinetic) and +124..158 % (with contact stress,
+erf per particle and grid point); the Python-level path with every field +124..138 %.
 """
 from __future__ import annotations
 
@@ -750,6 +751,8 @@ class RuntimeCG:
     # ------------------------------------------------------------------ output
     def flush(self) -> None:
         """End of a run: with averaging, (re)write the average to the output files."""
+        if self._stat is None and self._h5 is None:
+            return
         comp = self.compiled is not None and self.compiled.sums()[1] > 0
         if self._avg is not None and (self._avg.count or comp):
             res = self.average
