@@ -634,6 +634,7 @@ class Simulation:
         finally:
             if hooks:
                 last = self.engine.hook_last_steps()
+                last += [None] * (len(hooks) - len(last))      # not installed (error)
                 self.engine.set_cg_hooks([])
                 for w, st in zip(hooks, last):
                     w.detach_compiled(self, st)

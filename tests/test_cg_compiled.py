@@ -166,3 +166,16 @@ def test_compiled_path_applies_only_where_it_can(falling):
         cg.RuntimeCG(xz, cg.Lucy(2e-3), average="time", compiled=True).attach_compiled(sim)
     with pytest.raises(ConfigurationError, match="compiled"):
         cg.RuntimeCG(z, cg.Lucy(2e-3), compiled="yes")
+
+
+def test_too_many_compiled_objects_raise_and_leave_them_detached():
+    sim = column(n=32, seed=3)
+    grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=10)
+    many = [cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time") for _ in range(9)]
+    sim.writers += many
+    with pytest.raises(ValueError, match="at most 8"):
+        sim.run(steps=2, progress=False)
+    assert not any(w.compiled_active for w in many)
+    sim.writers[:] = many[:2]
+    sim.run(steps=2, progress=False)
+    assert many[0].count == 3 and many[0].average.meta["averaged"] == 3

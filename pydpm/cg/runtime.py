@@ -678,6 +678,8 @@ class RuntimeCG:
         """At the end of a run: collect the evaluation times; ``latest`` becomes the state at
         the end of the run if it was evaluated there (computed when first read)."""
         self.compiled_active = False
+        if last_step is None:                  # the hooks were not installed
+            return
         if self.compiled.error:
             raise ConfigurationError("RuntimeCG: more particles than the accumulator was bound "
                                      "to (internal error)")
