@@ -1264,3 +1264,901 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                         gout[12 * G + 27 * gi + 3 * m + b] = GW[off + (G_MF + SYM_OF[m]) * 3 + s]
                         gout[39 * G + 27 * gi + 3 * m + b] = GW[off + (G_CS + m) * 3 + s]
                         gout[66 * G + 27 * gi + 3 * m + b] = GW[off + (G_BS + m) * 3 + s]
+
+
+# ------------------------------------------------------------------------------------------
+# Compiled every-step accumulation (runtime CG called from the engine's step loop)
+#
+# An Accumulator holds the time sum of the additive fields of a 1D grid (resolved axis dz,
+# not periodic) over the evaluations inside its time window, in its own column layout (one
+# row of NW doubles per grid point, see the AC_* enum). The engine calls ``accumulate`` (a
+# C function with the Accumulator's state, cg_hook.pxd) after every ``every``-th step without
+# the GIL; nothing is zeroed or copied per evaluation. Contact stress uses the exact 1D
+# regrouping of runtime_sum (per-particle sums of f (x) r / r_z weighted with the compact
+# cumulative function Psi, plus the steps between the contact's ends); polynomial functions
+# evaluate phi and Psi by Horner's rule, the Gaussian phi by a product recurrence along the
+# grid (two exp per particle) and Psi through erf.
+import numpy as np
+
+from pydpm._ext.cg_hook cimport CGView
+from libc.stdlib cimport malloc, realloc, free
+from posix.time cimport clock_gettime, timespec, CLOCK_THREAD_CPUTIME_ID
+
+cdef extern from *:
+    """
+    /* Small dense kernels of the compiled runtime coarse-graining (pydpm/_ext/cg.pyx): outer-product
+       accumulation of moment rows and the +- update of per-particle contact sums. Rows hold 10
+       doubles per moment (9 contact values are padded with a zero); SSE2 (baseline on x86-64) packs
+       two doubles per operation, other targets use the plain loops. */
+    #ifndef PYDPM_CG_MOMENTS_H
+    #define PYDPM_CG_MOMENTS_H
+
+    #if defined(__SSE2__)
+    #include <emmintrin.h>
+    #endif
+
+    /* row[q * nv + m] += tp[q] * v[m], q < nq, m < nv (any nv) */
+    static inline void cg_outer_add(double *__restrict row, const double *__restrict tp, int nq,
+                                    const double *__restrict v, int nv)
+    {
+        for (int q = 0; q < nq; q++) {
+            const double p = tp[q];
+            double *__restrict r = row + q * nv;
+            for (int m = 0; m < nv; m++)
+                r[m] += p * v[m];
+        }
+    }
+
+    /* the same for nv = 10 */
+    static inline void cg_outer_add10(double *__restrict row, const double *__restrict tp, int nq,
+                                      const double *__restrict v)
+    {
+    #if defined(__SSE2__)
+        const __m128d v0 = _mm_loadu_pd(v), v1 = _mm_loadu_pd(v + 2), v2 = _mm_loadu_pd(v + 4);
+        const __m128d v3 = _mm_loadu_pd(v + 6), v4 = _mm_loadu_pd(v + 8);
+        for (int q = 0; q < nq; q++) {
+            const __m128d p = _mm_set1_pd(tp[q]);
+            double *r = row + 10 * q;
+            _mm_storeu_pd(r, _mm_add_pd(_mm_loadu_pd(r), _mm_mul_pd(p, v0)));
+            _mm_storeu_pd(r + 2, _mm_add_pd(_mm_loadu_pd(r + 2), _mm_mul_pd(p, v1)));
+            _mm_storeu_pd(r + 4, _mm_add_pd(_mm_loadu_pd(r + 4), _mm_mul_pd(p, v2)));
+            _mm_storeu_pd(r + 6, _mm_add_pd(_mm_loadu_pd(r + 6), _mm_mul_pd(p, v3)));
+            _mm_storeu_pd(r + 8, _mm_add_pd(_mm_loadu_pd(r + 8), _mm_mul_pd(p, v4)));
+        }
+    #else
+        cg_outer_add(row, tp, nq, v, 10);
+    #endif
+    }
+
+    /* bi -= T, bj += T (10 values, the last one padding; bi and bj are different rows) */
+    static inline void cg_pm10(double *__restrict bi, double *__restrict bj, const double *__restrict T)
+    {
+    #if defined(__SSE2__)
+        for (int m = 0; m < 10; m += 2) {
+            const __m128d t = _mm_loadu_pd(T + m);
+            _mm_storeu_pd(bi + m, _mm_sub_pd(_mm_loadu_pd(bi + m), t));
+            _mm_storeu_pd(bj + m, _mm_add_pd(_mm_loadu_pd(bj + m), t));
+        }
+    #else
+        for (int m = 0; m < 10; m++) {
+            bi[m] -= T[m];
+            bj[m] += T[m];
+        }
+    #endif
+    }
+    #endif
+
+    static inline double cg_min_image(double d, double L)
+    {
+        if (L > 0.0 && (d > 0.5 * L || d < -0.5 * L))
+            return d - L * nearbyint(d / L);
+        return d;
+    }
+
+    /* The lean pair loop of the polynomial path: for every active pair with |r_z| >= ctol,
+       acc[i] -= f (x) r / r_z and acc[j] += f (x) r / r_z (rows of 10, the last one padding).
+       The pairs are sorted by i: i's share is summed in registers while i repeats (no chain
+       of read-modify-writes through memory). The indices of the pairs with |r_z| < ctol are
+       written to direct[]; returns their number. */
+    static int cg_pair_sums(int P, const int *__restrict pi, const int *__restrict pj,
+                            const unsigned char *__restrict pact, const double *__restrict pf,
+                            const double *__restrict x, double L0, double L1, double L2, int dz,
+                            double ctol, double *__restrict acc, int *__restrict direct)
+    {
+        int nd = 0, cur = -1;
+    #if defined(__SSE2__)
+        __m128d s0 = _mm_setzero_pd(), s1 = s0, s2 = s0, s3 = s0, s4 = s0;
+    #else
+        double sv[10] = {0};
+    #endif
+        for (int k = 0; k < P; k++) {
+            if (!pact[k])
+                continue;
+            const int i = pi[k], j = pj[k];
+            const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pf + 3 * k;
+            const double r0 = cg_min_image(xi[0] - xj[0], L0);
+            const double r1 = cg_min_image(xi[1] - xj[1], L1);
+            const double r2 = cg_min_image(xi[2] - xj[2], L2);
+            const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
+            if (fabs(rz) < ctol) {
+                direct[nd++] = k;
+                continue;
+            }
+            const double qz = 1.0 / rz;
+            const double a0 = f[0] * qz, a1 = f[1] * qz, a2 = f[2] * qz;
+    #if defined(__SSE2__)
+            const __m128d t0 = _mm_set_pd(a0 * r1, a0 * r0), t1 = _mm_set_pd(a1 * r0, a0 * r2);
+            const __m128d t2 = _mm_set_pd(a1 * r2, a1 * r1), t3 = _mm_set_pd(a2 * r1, a2 * r0);
+            const __m128d t4 = _mm_set_pd(0.0, a2 * r2);
+            if (i != cur) {
+                if (cur >= 0) {
+                    double *a = acc + 10 * cur;
+                    _mm_storeu_pd(a, _mm_add_pd(_mm_loadu_pd(a), s0));
+                    _mm_storeu_pd(a + 2, _mm_add_pd(_mm_loadu_pd(a + 2), s1));
+                    _mm_storeu_pd(a + 4, _mm_add_pd(_mm_loadu_pd(a + 4), s2));
+                    _mm_storeu_pd(a + 6, _mm_add_pd(_mm_loadu_pd(a + 6), s3));
+                    _mm_storeu_pd(a + 8, _mm_add_pd(_mm_loadu_pd(a + 8), s4));
+                }
+                cur = i;
+                s0 = _mm_setzero_pd(); s1 = s0; s2 = s0; s3 = s0; s4 = s0;
+            }
+            s0 = _mm_sub_pd(s0, t0); s1 = _mm_sub_pd(s1, t1); s2 = _mm_sub_pd(s2, t2);
+            s3 = _mm_sub_pd(s3, t3); s4 = _mm_sub_pd(s4, t4);
+            double *b = acc + 10 * j;
+            _mm_storeu_pd(b, _mm_add_pd(_mm_loadu_pd(b), t0));
+            _mm_storeu_pd(b + 2, _mm_add_pd(_mm_loadu_pd(b + 2), t1));
+            _mm_storeu_pd(b + 4, _mm_add_pd(_mm_loadu_pd(b + 4), t2));
+            _mm_storeu_pd(b + 6, _mm_add_pd(_mm_loadu_pd(b + 6), t3));
+            _mm_storeu_pd(b + 8, _mm_add_pd(_mm_loadu_pd(b + 8), t4));
+    #else
+            const double t[10] = {a0 * r0, a0 * r1, a0 * r2, a1 * r0, a1 * r1, a1 * r2,
+                                  a2 * r0, a2 * r1, a2 * r2, 0.0};
+            if (i != cur) {
+                if (cur >= 0)
+                    for (int m = 0; m < 10; m++)
+                        acc[10 * cur + m] += sv[m];
+                cur = i;
+                for (int m = 0; m < 10; m++)
+                    sv[m] = 0.0;
+            }
+            for (int m = 0; m < 10; m++) {
+                sv[m] -= t[m];
+                acc[10 * j + m] += t[m];
+            }
+    #endif
+        }
+        if (cur >= 0) {
+    #if defined(__SSE2__)
+            double *a = acc + 10 * cur;
+            _mm_storeu_pd(a, _mm_add_pd(_mm_loadu_pd(a), s0));
+            _mm_storeu_pd(a + 2, _mm_add_pd(_mm_loadu_pd(a + 2), s1));
+            _mm_storeu_pd(a + 4, _mm_add_pd(_mm_loadu_pd(a + 4), s2));
+            _mm_storeu_pd(a + 6, _mm_add_pd(_mm_loadu_pd(a + 6), s3));
+            _mm_storeu_pd(a + 8, _mm_add_pd(_mm_loadu_pd(a + 8), s4));
+    #else
+            for (int m = 0; m < 10; m++)
+                acc[10 * cur + m] += sv[m];
+    #endif
+        }
+        return nd;
+    }
+    """
+cdef extern from * nogil:
+    void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
+    void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
+    void cg_pm10(double* bi, double* bj, const double* T)
+    int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
+                     const double* pf, const double* x, double L0, double L1, double L2, int dz,
+                     double ctol, double* acc, int* direct)
+
+cdef enum:
+    AC_RHO = 0         # density
+    AC_MOM = 1         # momentum (3)
+    AC_MF = 4          # momentum flux, symmetric (xx xy xz yy yz zz)
+    AC_NUM = 10        # number density
+    AC_VOL = 11        # volume fraction
+    AC_FAB = 12        # fabric, symmetric (6)
+    AC_Z = 18          # contact-number density
+    AC_CS = 19         # contact stress (9)
+    AC_BS = 28         # boundary stress (9)
+    AC_BF = 37         # boundary force density (3)
+    # field groups (bit flags)
+    GR_DENSITY = 1
+    GR_MOMENTUM = 2
+    GR_KINETIC = 4     # momentum flux
+    GR_NUMBER = 8      # number density and volume fraction
+    GR_FABRIC = 16     # fabric and contact numbers
+    GR_CONTACT = 32    # contact stress
+    GR_BOUNDARY = 64   # boundary stress and boundary force density
+
+
+cdef struct AccState:
+    int dz
+    int G
+    double gmin
+    double gh
+    double ih
+    int ftype
+    double c
+    double w
+    double norm
+    double half
+    double tot
+    double ctol
+    double Lper[3]
+    double pc[5]       # shape(t) = sum pc[k] t^k (polynomial kinds)
+    double qc[6]       # Q(t) = int_0^t shape = sum qc[k] t^k
+    int groups
+    int nk             # particle columns AC_RHO .. nk-1 scattered with phi
+    double tmin
+    double tmax
+    const double* mass
+    int ncap
+    double* acc        # (ncap, NA), zero between evaluations
+    int* gidx          # (ncap)
+    double* W          # (G, NW) time sum
+    long long count    # evaluations accumulated (inside the window)
+    double tsum        # sum of their times
+    double* times      # times of all evaluations (inside the window or not)
+    long long ntimes
+    long long tcap
+    int error          # 1: more particles than bound, 2: bucket out of range
+    # polynomial functions: moments per bucket of particles (see accumulate_body)
+    int A1             # bucket offsets s - lo and hi - s range over 0 .. A1 - 1
+    int mw             # moment row width: nk * 5 (+ 60 with contact stress: 6 x (9 + 1 pad))
+    double* M          # (nbk, mw) time-summed moments
+    unsigned char* used  # (nbk) bucket touched
+    double seconds     # CPU time spent in accumulate (thread CPU clock)
+    int* direct        # pair indices scattered directly (|r_z| < ctol), capacity dcap
+    int dcap
+
+
+cdef inline double horner5(const double* p, double t) noexcept nogil:
+    return p[0] + t * (p[1] + t * (p[2] + t * (p[3] + t * p[4])))
+
+
+cdef inline double horner6(const double* p, double t) noexcept nogil:
+    return t * (p[1] + t * (p[2] + t * (p[3] + t * (p[4] + t * p[5]))))
+
+
+cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
+    cdef timespec t0, t1
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0)
+    accumulate_body(<AccState*>state, vw)
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1)
+    (<AccState*>state).seconds += (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec)
+
+
+cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
+    cdef int n = vw.n, P = vw.P, Q = vw.Q, G = s.G, dz = s.dz, ft = s.ftype, nk = s.nk
+    cdef int k, i, j, m, g, i0, i1, q, gr = s.groups
+    cdef int ione = 1
+    cdef double* W = s.W
+    cdef double* acc = s.acc
+    cdef int* gidx = s.gidx
+    cdef const double* x = vw.x
+    cdef const double* v = vw.v
+    cdef const double* pf
+    cdef const double* xi
+    cdef const double* xj
+    cdef double* ai
+    cdef double* row
+    cdef double gmin = s.gmin, gh = s.gh, ih = s.ih, c = s.c, w = s.w, norm = s.norm
+    cdef double half = s.half, tot = s.tot, ctol = s.ctol
+    cdef double L0 = s.Lper[0], L1 = s.Lper[1], L2 = s.Lper[2]
+    cdef double f0, f1, f2, r0, r1, r2, rz, qz, st, inv, z, u, t, wgt, ps, mk, vol, E, R, qq
+    cdef double aa = 0.5 / (w * w), sq = 1.0 / (sqrt(2.0) * w), gc = w * sqrt(0.5 * M_PI)
+    cdef double ci[NA]
+    cdef double cj[NA]
+    cdef double si[NA]
+    cdef double vals[19]
+    cdef double B[10]
+    cdef double T[10]
+    cdef double za, zb
+    cdef double* tnew
+    cdef int* dnew
+    cdef int nd
+    cdef int dstride[1]
+    cdef bint fab = (gr & GR_FABRIC) != 0, cst = (gr & GR_CONTACT) != 0 and P > 0
+    cdef bint bnd = (gr & GR_BOUNDARY) != 0 and Q > 0, psi
+    cdef bint poly = ft != GAUSS
+    cdef int A1 = s.A1, mw = s.mw, kb = 5 * nk, lo, hi, key
+    cdef double tp[6]
+    cdef double* mrow
+    cdef Py_ssize_t cur = -1
+    cdef int bstride = NA, boff = A_B
+    cdef double* bi
+    cdef double* bj
+    cdef double a0, a1, a2
+    # record the time of the evaluation
+    if s.ntimes >= s.tcap:
+        tnew = <double*>realloc(s.times, (2 * s.tcap + 64) * sizeof(double))
+        if tnew != NULL:
+            s.times = tnew
+            s.tcap = 2 * s.tcap + 64
+    if s.ntimes < s.tcap:
+        s.times[s.ntimes] = vw.time
+        s.ntimes += 1
+    if vw.time < s.tmin or vw.time > s.tmax:
+        return
+    if n > s.ncap:
+        s.error = 1
+        return
+    s.count += 1
+    s.tsum += vw.time
+    dstride[0] = 1
+    if n == 0:
+        return
+    B[9] = 0.0
+    if P and cst and poly and not fab:
+        # ---- particle pairs, lean loop (polynomial function, no fabric): per-particle sums
+        # -+ f (x) r / r_z in rows of 9 (the moments use the non-compact Phi: no steps)
+        bstride = 10
+        boff = 0
+        T[9] = 0.0
+        if s.dcap < P:
+            dnew = <int*>realloc(s.direct, P * sizeof(int))
+            if dnew == NULL:
+                s.error = 3
+                return
+            s.direct = dnew
+            s.dcap = P
+        nd = cg_pair_sums(P, vw.pi, vw.pj, vw.pact, vw.pforce, x, L0, L1, L2, dz, ctol, acc,
+                          s.direct)
+        for q in range(nd):
+            # nearly perpendicular to the grid axis: the line integral scattered directly
+            k = s.direct[q]
+            pf = vw.pforce + 3 * k
+            xi = x + 3 * vw.pi[k]
+            xj = x + 3 * vw.pj[k]
+            r0 = min_image(xi[0] - xj[0], L0)
+            r1 = min_image(xi[1] - xj[1], L1)
+            r2 = min_image(xi[2] - xj[2], L2)
+            rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
+            T[0] = pf[0] * r0
+            T[1] = pf[0] * r1
+            T[2] = pf[0] * r2
+            T[3] = pf[1] * r0
+            T[4] = pf[1] * r1
+            T[5] = pf[1] * r2
+            T[6] = pf[2] * r0
+            T[7] = pf[2] * r1
+            T[8] = pf[2] * r2
+            za = xi[dz]
+            zb = za - rz
+            line_item(1, &za, &zb, T, AC_CS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
+                      &s.G, dstride, W, NULL, False)
+    elif P and (cst or fab):
+        # ---- particle pairs: per-particle sums (fabric, contact count, -+ f (x) r / r_z)
+        # and the steps of the regrouped contact lines
+        if not poly:
+            for k in range(n):
+                gidx[k] = first_at_or_above(x[3 * k + dz], gmin, gh, ih, G)
+        for m in range(NA):
+            si[m] = 0.0
+            ci[m] = 0.0
+            cj[m] = 0.0
+        for k in range(P):
+            if not vw.pact[k]:
+                continue
+            i = vw.pi[k]
+            j = vw.pj[k]
+            pf = vw.pforce + 3 * k
+            xi = x + 3 * i
+            xj = x + 3 * j
+            r0 = min_image(xi[0] - xj[0], L0)
+            r1 = min_image(xi[1] - xj[1], L1)
+            r2 = min_image(xi[2] - xj[2], L2)
+            rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
+            f0 = pf[0]
+            f1 = pf[1]
+            f2 = pf[2]
+            if fab:
+                inv = r0 * r0 + r1 * r1 + r2 * r2
+                inv = 1.0 / inv if inv > 0.0 else 0.0
+                ci[A_FAB] = r0 * r0 * inv
+                ci[A_FAB + 1] = r0 * r1 * inv
+                ci[A_FAB + 2] = r0 * r2 * inv
+                ci[A_FAB + 3] = r1 * r1 * inv
+                ci[A_FAB + 4] = r1 * r2 * inv
+                ci[A_FAB + 5] = r2 * r2 * inv
+                ci[A_Z] = 1.0
+                for m in range(A_B):
+                    cj[m] = ci[m]
+            if cst and fabs(rz) < ctol:
+                # nearly perpendicular to the grid axis: the line integral scattered directly
+                T[0] = f0 * r0
+                T[1] = f0 * r1
+                T[2] = f0 * r2
+                T[3] = f1 * r0
+                T[4] = f1 * r1
+                T[5] = f1 * r2
+                T[6] = f2 * r0
+                T[7] = f2 * r1
+                T[8] = f2 * r2
+                za = xi[dz]
+                zb = za - rz
+                line_item(1, &za, &zb, T, AC_CS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
+                          &s.G, dstride, W, NULL, False)
+                for m in range(A_B, NA):
+                    ci[m] = 0.0
+                    cj[m] = 0.0
+            elif cst:
+                qz = 1.0 / rz
+                cj[A_B] = f0 * r0 * qz
+                cj[A_B + 1] = f0 * r1 * qz
+                cj[A_B + 2] = f0 * r2 * qz
+                cj[A_B + 3] = f1 * r0 * qz
+                cj[A_B + 4] = f1 * r1 * qz
+                cj[A_B + 5] = f1 * r2 * qz
+                cj[A_B + 6] = f2 * r0 * qz
+                cj[A_B + 7] = f2 * r1 * qz
+                cj[A_B + 8] = f2 * r2 * qz
+                for m in range(A_B, NA):
+                    ci[m] = -cj[m]
+                # step part tot f (x) r / |r_z| on the grid points z_lo <= z_g < z_hi (the
+                # moments of the polynomial functions use the non-compact Phi instead)
+                if poly:
+                    i0 = 0
+                    i1 = 0
+                elif rz > 0.0:
+                    i0 = gidx[j]
+                    i1 = gidx[i]
+                else:
+                    i0 = gidx[i]
+                    i1 = gidx[j]
+                st = tot * fabs(qz)
+                for g in range(i0, i1):
+                    row = W + g * NW + AC_CS
+                    row[0] += st * f0 * r0
+                    row[1] += st * f0 * r1
+                    row[2] += st * f0 * r2
+                    row[3] += st * f1 * r0
+                    row[4] += st * f1 * r1
+                    row[5] += st * f1 * r2
+                    row[6] += st * f2 * r0
+                    row[7] += st * f2 * r1
+                    row[8] += st * f2 * r2
+            # i's share summed locally while consecutive pairs have the same i
+            if i != cur:
+                if cur >= 0:
+                    ai = acc + NA * cur
+                    for m in range(NA):
+                        ai[m] += si[m]
+                cur = i
+                for m in range(NA):
+                    si[m] = ci[m]
+            else:
+                for m in range(NA):
+                    si[m] += ci[m]
+            ai = acc + NA * j
+            for m in range(NA):
+                ai[m] += cj[m]
+        if cur >= 0:
+            ai = acc + NA * cur
+            for m in range(NA):
+                ai[m] += si[m]
+    if bnd:
+        # ---- wall contacts: boundary stress along the arm, traction at the contact point
+        for q in range(Q):
+            if not vw.qact[q]:
+                continue
+            i = vw.qp[q]
+            pf = vw.qforce + 6 * q
+            xi = x + 3 * i
+            r0 = min_image(xi[0] - pf[3], L0)
+            r1 = min_image(xi[1] - pf[4], L1)
+            r2 = min_image(xi[2] - pf[5], L2)
+            rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
+            T[0] = pf[0] * r0
+            T[1] = pf[0] * r1
+            T[2] = pf[0] * r2
+            T[3] = pf[1] * r0
+            T[4] = pf[1] * r1
+            T[5] = pf[1] * r2
+            T[6] = pf[2] * r0
+            T[7] = pf[2] * r1
+            T[8] = pf[2] * r2
+            za = xi[dz]
+            zb = za - rz
+            line_item(1, &za, &zb, T, AC_BS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
+                      &s.G, dstride, W, NULL, False)
+            point_item(1, &zb, pf, 3, AC_BF, NULL, 0, 0, ft, c, w, norm, half, &s.gmin,
+                       &s.gh, &s.G, dstride, W, NULL, 0, 0, NULL, False)
+    # ---- particles: phi-weighted values and the Psi-weighted contact sums
+    psi = cst
+    for k in range(n):
+        z = x[3 * k + dz]
+        mk = s.mass[k]
+        vals[AC_RHO] = mk
+        vals[AC_MOM] = mk * v[3 * k]
+        vals[AC_MOM + 1] = mk * v[3 * k + 1]
+        vals[AC_MOM + 2] = mk * v[3 * k + 2]
+        vals[AC_MF] = vals[AC_MOM] * v[3 * k]
+        vals[AC_MF + 1] = vals[AC_MOM] * v[3 * k + 1]
+        vals[AC_MF + 2] = vals[AC_MOM] * v[3 * k + 2]
+        vals[AC_MF + 3] = vals[AC_MOM + 1] * v[3 * k + 1]
+        vals[AC_MF + 4] = vals[AC_MOM + 1] * v[3 * k + 2]
+        vals[AC_MF + 5] = vals[AC_MOM + 2] * v[3 * k + 2]
+        if nk > AC_NUM:
+            vol = 4.0 / 3.0 * M_PI * vw.r[k] * vw.r[k] * vw.r[k]
+            vals[AC_NUM] = 1.0
+            vals[AC_VOL] = vol
+            if nk > AC_FAB:
+                ai = acc + NA * k
+                for m in range(6):
+                    vals[AC_FAB + m] = vol * ai[A_FAB + m]
+                vals[AC_Z] = ai[A_Z]
+        if psi or fab:
+            ai = acc + bstride * k
+            for m in range(9):
+                B[m] = ai[boff + m]
+            for m in range(bstride):
+                ai[m] = 0.0
+        if poly:
+            # moments of the particle's bucket: the particles with the same first grid point
+            # at or above (s), the same first point within reach below (lo) and the same
+            # first point out of reach above (hi) share the polynomial pieces of phi and Phi
+            # on every grid point; sums of value * t^k (t = z - z_s) are converted to grid
+            # values when the sums are read (Accumulator.sums)
+            if ft == HEAVISIDE:
+                # phi jumps at |u| = c: the exact floating-point classification
+                g = first_at_or_above(z, gmin, gh, ih, G)
+                lo = ceil_index((z - c - gmin) * ih, G)
+                while lo > 0 and gmin + (lo - 1) * gh - z > -c:
+                    lo -= 1
+                while lo < G and gmin + lo * gh - z <= -c:
+                    lo += 1
+                hi = ceil_index((z + c - gmin) * ih, G)
+                while hi > 0 and gmin + (hi - 1) * gh - z >= c:
+                    hi -= 1
+                while hi < G and gmin + hi * gh - z < c:
+                    hi += 1
+            else:
+                # phi and Phi are continuous at u = 0 and u = +-c (Lucy, linear): a grid point
+                # within rounding of a piece boundary may be put on either side
+                t = (z - gmin) * ih
+                g = 0 if t <= 0.0 else (G if t >= G else <int>t + 1)
+                u = t - c * ih
+                lo = 0 if u < 0.0 else (G if u >= G else <int>u + 1)
+                u = t + c * ih
+                hi = 0 if u <= 0.0 else (G if u >= G else <int>u + 1)
+            if g - lo >= A1 or hi - g >= A1 or g < lo or hi < g:
+                s.error = 2
+                return
+            key = (g * A1 + (g - lo)) * A1 + (hi - g)
+            s.used[key] = 1
+            mrow = s.M + <Py_ssize_t>key * mw
+            t = z - (gmin + g * gh)
+            tp[0] = 1.0
+            tp[1] = t
+            tp[2] = t * t
+            tp[3] = tp[2] * t
+            tp[4] = tp[2] * tp[2]
+            tp[5] = tp[4] * t
+            # moment-major rows: [t^q value_m] at q * nk + m, then [t^q B_m] at kb + 9 q + m
+            if nk == 10:
+                cg_outer_add10(mrow, tp, 5, vals)
+            else:
+                cg_outer_add(mrow, tp, 5, vals, nk)
+            if psi:
+                B[9] = 0.0
+                cg_outer_add10(mrow + kb, tp, 6, B)
+            continue
+        # grid points with |z_g - z| < c (exactly the ones with a nonzero weight)
+        i0 = ceil_index((z - c - gmin) * ih, G)
+        while i0 > 0 and gmin + (i0 - 1) * gh - z > -c:
+            i0 -= 1
+        while i0 < G and gmin + i0 * gh - z <= -c:
+            i0 += 1
+        i1 = i0
+        while i1 < G and gmin + i1 * gh - z < c:
+            i1 += 1
+        if i1 <= i0:
+            continue
+        if ft == GAUSS:
+            u = gmin + i0 * gh - z
+            E = exp(-aa * u * u)
+            R = exp(-aa * (2.0 * u * gh + gh * gh))
+            qq = exp(-2.0 * aa * gh * gh)
+        for g in range(i0, i1):
+            u = gmin + g * gh - z
+            t = fabs(u)
+            if ft == GAUSS:
+                wgt = norm * E
+                E *= R
+                R *= qq
+            else:
+                wgt = norm * horner5(s.pc, t)
+            row = W + g * NW
+            if nk == 10:
+                cg_outer_add10(row, &wgt, 1, vals)
+            else:
+                cg_outer_add(row, &wgt, 1, vals, nk)
+            if psi:
+                if ft == GAUSS:
+                    ps = gc * erf(t * sq) - half
+                else:
+                    ps = horner6(s.qc, t) - half
+                ps = norm * ps if u >= 0.0 else -norm * ps
+                # B[9] = 0: the padding adds nothing to the next column
+                cg_outer_add10(row + AC_CS, &ps, 1, B)
+
+
+cdef void shifted_coef(const double* a, int deg, double sg, double D, double* e) noexcept nogil:
+    """Coefficients e[0..deg] in t of sum_k a[k] (sg (t - D))^k."""
+    cdef int j, k
+    cdef double binom, pw, sk
+    for j in range(deg + 1):
+        e[j] = 0.0
+    sk = 1.0
+    for k in range(deg + 1):
+        # (t - D)^k = sum_j C(k, j) t^j (-D)^(k - j)
+        binom = 1.0
+        pw = 1.0
+        for j in range(k, -1, -1):
+            # j from k down to 0: C(k, j) (-D)^(k - j)
+            e[j] += a[k] * sk * binom * pw
+            pw *= -D
+            binom = binom * j / (k - j + 1.0)
+        sk *= sg
+
+
+cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
+    """Add the grid values of the bucket moments to out (G, NW): on the grid points within
+    reach phi-weighted particle values and Phi-weighted contact sums (Phi = int_-c^u phi, the
+    non-compact cumulative function, so the contact lines need no steps), and beyond reach
+    above the saturated Phi = 2 half."""
+    cdef int G = s.G, A1 = s.A1, nk = s.nk, kb = 5 * s.nk, mw = s.mw, g, a, b, lo, hi, m, j
+    cdef int key, nbk = (G + 1) * A1 * A1, gs
+    cdef bint cst = (s.groups & GR_CONTACT) != 0
+    cdef double D, zs, acc_, half = s.half, norm = s.norm
+    cdef double ep[6]
+    cdef double eq[6]
+    cdef const double* mrow
+    cdef double* row
+    cdef double* sat = NULL
+    if cst:
+        sat = <double*>malloc((G + 1) * 9 * sizeof(double))
+        if sat == NULL:
+            return
+        for j in range((G + 1) * 9):
+            sat[j] = 0.0
+    for key in range(nbk):
+        if not s.used[key]:
+            continue
+        b = key % A1
+        a = (key // A1) % A1
+        gs = key // (A1 * A1)
+        lo = gs - a
+        hi = gs + b
+        mrow = s.M + <Py_ssize_t>key * mw
+        zs = s.gmin + gs * s.gh
+        for g in range(lo, hi):
+            D = (s.gmin + g * s.gh) - zs
+            # |u| = sg (t - D): below the particle (g < s) u < 0
+            shifted_coef(s.pc, 4, 1.0 if g < gs else -1.0, D, ep)
+            row = out + g * NW
+            for m in range(nk):
+                acc_ = 0.0
+                for j in range(5):
+                    acc_ += ep[j] * mrow[j * nk + m]
+                row[m] += norm * acc_
+            if cst:
+                shifted_coef(s.qc, 5, 1.0 if g < gs else -1.0, D, eq)
+                # Phi(u) = half - Q(|u|) below, half + Q(|u|) above
+                if g < gs:
+                    for j in range(6):
+                        eq[j] = -eq[j]
+                eq[0] += half
+                for m in range(9):
+                    acc_ = 0.0
+                    for j in range(6):
+                        acc_ += eq[j] * mrow[kb + 10 * j + m]
+                    row[AC_CS + m] += norm * acc_
+        if cst:
+            for m in range(9):
+                sat[9 * hi + m] += mrow[kb + m]
+    if cst:
+        for m in range(9):
+            acc_ = 0.0
+            for g in range(G):
+                acc_ += sat[9 * g + m]
+                out[g * NW + AC_CS + m] += norm * 2.0 * half * acc_
+        free(sat)
+
+
+cdef class Accumulator:
+    """Time sum of the additive CG fields on a 1D grid, accumulated by the engine's step loop.
+
+    Parameters: ``dz`` resolved axis (not periodic), grid ``gmin``, spacing ``gh``, ``G``
+    points (>= 2); function ``ftype``, ``cutoff``, ``width``, ``norm`` (as runtime_sum);
+    ``Lper`` periods (3, 0: not periodic) for minimum-image branch vectors; ``groups`` bit flags
+    of the field groups (density 1, momentum 2, momentum flux 4, number density and volume
+    fraction 8, fabric and contact numbers 16, contact stress 32, boundary stress and force
+    density 64); window ``tmin``..``tmax``; ``regroup_tol`` as runtime_sum; ``every`` steps.
+
+    Use: ``bind(mass, n)`` before every block of steps (the mass buffer of the particles),
+    ``Engine.set_cg_hooks([acc])``; ``sums()`` gives the time sum (G, 40) in the AC_* column
+    layout and the number of evaluations accumulated; ``take_times()`` the evaluation times
+    since the last call.
+    """
+    cdef AccState s
+    cdef object _mass, _acc, _gidx, _W, _M, _used
+    cdef public long long every, last_step
+    cdef public bint needs_contacts
+
+    def __cinit__(self):
+        self.s.direct = NULL
+        self.s.dcap = 0
+        self.s.times = NULL
+        self.s.tcap = 0
+        self.s.ntimes = 0
+
+    def __init__(self, int dz, double gmin, double gh, int G, int ftype, double cutoff,
+                 double width, double norm, Lper, int groups, double tmin, double tmax,
+                 double regroup_tol, long long every, long long last_step=-1):
+        cdef int k
+        if not 0 <= dz <= 2:
+            raise ValueError(f"dz must be 0, 1 or 2, got {dz}")
+        if G < 2 or not gh > 0:
+            raise ValueError("the grid needs at least 2 points and a positive spacing")
+        if every < 1:
+            raise ValueError(f"every must be >= 1, got {every}")
+        self.s.dz = dz
+        self.s.G = G
+        self.s.gmin = gmin
+        self.s.gh = gh
+        self.s.ih = 1.0 / gh
+        self.s.ftype = ftype
+        self.s.c = cutoff
+        self.s.w = width
+        self.s.norm = norm
+        self.s.half = half_mass(ftype, cutoff, width)
+        self.s.tot = norm * 2.0 * self.s.half
+        self.s.ctol = regroup_tol * cutoff
+        for k in range(3):
+            self.s.Lper[k] = float(Lper[k])
+        if self.s.Lper[dz] > 0.0:
+            raise ValueError("the resolved axis of a compiled accumulator must not be periodic")
+        poly_coef(ftype, cutoff, self.s.pc)
+        self.s.qc[0] = 0.0
+        for k in range(5):
+            self.s.qc[k + 1] = self.s.pc[k] / (k + 1.0)
+        self.s.groups = groups
+        if groups & GR_FABRIC:
+            self.s.nk = AC_Z + 1
+        elif groups & GR_NUMBER:
+            self.s.nk = AC_VOL + 1
+        elif groups & GR_KINETIC:
+            self.s.nk = AC_MF + 6
+        elif groups & GR_MOMENTUM:
+            self.s.nk = AC_MOM + 3
+        else:
+            self.s.nk = 1
+        self.s.tmin = tmin
+        self.s.tmax = tmax
+        self.needs_contacts = (groups & (GR_FABRIC | GR_CONTACT | GR_BOUNDARY)) != 0
+        self.every = every
+        self.last_step = last_step
+        self._W = np.zeros((G, NW))
+        cdef double[:, ::1] Wv = self._W
+        self.s.W = &Wv[0, 0]
+        # moments of the polynomial functions: bucket (s, s - lo, hi - s)
+        self.s.A1 = int(cutoff / gh) + 3
+        self.s.mw = 5 * self.s.nk + (60 if groups & GR_CONTACT else 0)
+        nbk = (G + 1) * self.s.A1 * self.s.A1 if ftype != GAUSS else 1
+        self._M = np.zeros((nbk, self.s.mw))
+        self._used = np.zeros(nbk, np.uint8)
+        cdef double[:, ::1] Mv = self._M
+        cdef unsigned char[::1] uv = self._used
+        self.s.M = &Mv[0, 0]
+        self.s.used = &uv[0]
+        self.s.count = 0
+        self.s.tsum = 0.0
+        self.s.error = 0
+        self.s.seconds = 0.0
+        self.s.ncap = 0
+        self.s.mass = NULL
+        self.s.acc = NULL
+        self.s.gidx = NULL
+
+    def __dealloc__(self):
+        if self.s.direct != NULL:
+            free(self.s.direct)
+            self.s.direct = NULL
+        if self.s.times != NULL:
+            free(self.s.times)
+            self.s.times = NULL
+
+    def bind(self, mass, int n):
+        """Point at the particle masses (a float64 array of at least n) and make room for n
+        particles (call before every block of steps: the buffers may have moved)."""
+        cdef const double[::1] mv = mass
+        cdef double[:, ::1] av
+        cdef int[::1] gv
+        if mv.shape[0] < n:
+            raise ValueError("mass must hold at least n values")
+        self._mass = mass
+        self.s.mass = &mv[0] if mv.shape[0] else NULL
+        if self.s.ncap < n or self._acc is None:
+            cap = max(n + n // 4, 16)
+            self._acc = np.zeros((cap, NA))
+            self._gidx = np.zeros(cap, np.int32)
+            av = self._acc
+            gv = self._gidx
+            self.s.acc = &av[0, 0]
+            self.s.gidx = &gv[0]
+            self.s.ncap = cap
+        if n > self.s.ncap:
+            raise ValueError("bind: capacity")
+
+    def hook_address(self):
+        """(address of the accumulate function, address of the state) for the engine."""
+        if self._mass is None:
+            raise RuntimeError("Accumulator: bind(mass, n) first")
+        return <size_t>&accumulate, <size_t>&self.s
+
+    @property
+    def error(self):
+        return self.s.error
+
+    def accumulate_arrays(self, const double[:, ::1] x, const double[:, ::1] v,
+                          const double[::1] r, const int[::1] pi, const int[::1] pj,
+                          const unsigned char[::1] pact, const double[:, ::1] pforce,
+                          const int[::1] qp, const unsigned char[::1] qact,
+                          const double[:, ::1] qforce, double time, long long step=0):
+        """One evaluation from arrays (as the engine's hook gets them): particles x, v, r (n);
+        pairs pi, pj, pact, pforce (P, 3: force on i); wall contacts qp, qact, qforce (Q, 6:
+        force on the particle, contact point). Call bind(mass, n) first."""
+        cdef CGView vw
+        cdef int n = x.shape[0]
+        if self._mass is None or n > self.s.ncap:
+            raise RuntimeError("Accumulator: bind(mass, n) first")
+        if v.shape[0] < n or r.shape[0] < n:
+            raise ValueError("v and r must have n rows")
+        if pj.shape[0] != pi.shape[0] or pact.shape[0] != pi.shape[0] or \
+                pforce.shape[0] != pi.shape[0] or qact.shape[0] != qp.shape[0] or \
+                qforce.shape[0] != qp.shape[0]:
+            raise ValueError("contact arrays must have matching lengths")
+        if (pforce.shape[0] and pforce.shape[1] != 3) or (qforce.shape[0] and
+                                                           qforce.shape[1] != 6):
+            raise ValueError("pforce must be (P, 3) and qforce (Q, 6)")
+        vw.n = n
+        vw.x = &x[0, 0] if n else NULL
+        vw.v = &v[0, 0] if n else NULL
+        vw.r = &r[0] if n else NULL
+        vw.P = pi.shape[0]
+        vw.pi = &pi[0] if vw.P else NULL
+        vw.pj = &pj[0] if vw.P else NULL
+        vw.pact = &pact[0] if vw.P else NULL
+        vw.pforce = &pforce[0, 0] if vw.P else NULL
+        vw.Q = qp.shape[0]
+        vw.qp = &qp[0] if vw.Q else NULL
+        vw.qact = &qact[0] if vw.Q else NULL
+        vw.qforce = &qforce[0, 0] if vw.Q else NULL
+        vw.time = time
+        vw.step = step
+        with nogil:
+            accumulate(&self.s, &vw)
+
+    @property
+    def seconds(self):
+        """CPU time spent accumulating (s, this thread's CPU clock)."""
+        return self.s.seconds
+
+    def sums(self):
+        """(time sum of the fields (G, 40) in the AC_* layout, count, sum of the times)."""
+        out = np.array(self._W)
+        cdef double[:, ::1] ov = out
+        if self.s.ftype != GAUSS:
+            with nogil:
+                moments_to_grid(&self.s, &ov[0, 0])
+        return out, int(self.s.count), float(self.s.tsum)
+
+    def take_times(self):
+        """Times of the evaluations since the last call (inside the window or not)."""
+        out = np.array([self.s.times[k] for k in range(self.s.ntimes)], dtype=float) \
+            if self.s.ntimes else np.zeros(0)
+        self.s.ntimes = 0
+        return out

@@ -29,21 +29,44 @@ Output as it goes (``file=`` text in the ``.stat`` format of :func:`pydpm.cg.wri
 appended; with ``average="time"`` the files hold the time average over the evaluations in
 ``[t_min, t_max]``, rewritten at the end of every ``sim.run`` (``flush``) and on ``close()``.
 
-How it is computed (no selection, Cartesian or O grid): one compiled nogil pass
+How it is computed. **Compiled accumulation** (``average="time"``, no ``keep``, no selection,
+a 1D Cartesian grid whose axis is not periodic, no gradients, ``every_steps``, a serial run):
+``Simulation.run`` installs the object's :class:`pydpm._ext.cg.Accumulator` as a hook of the
+engine's compiled step loop (``pydpm/_ext/cg_hook.pxd``); after every ``every_steps``-th step
+the engine calls it without the GIL and without returning to Python, and Python reads the time
+sums at the end of the run (``average``, ``times``, the files). The force pass of an evaluated
+step writes light records (active flag and force of each pair; force and contact point of each
+wall contact), only if a requested field needs contacts. Only the field groups the ``fields``
+names need are computed (e.g. ``fields=("density", "velocity", "kinetic_stress")`` records no
+contacts). Polynomial functions (Lucy, linear, Heaviside) accumulate per *bucket* of particles
+(same first grid point at or above, same first point within reach below and above) the moments
+``sum value * t^q`` (``t`` = height above the bucket's grid point; q < 5 for particle values,
+q < 6 for the contact sums ``-+ f (x) r / r_z`` weighted with the non-compact cumulative
+function Phi), exactly; the grid values follow from the moments when read, so an evaluation
+costs O(particles + contacts) independent of the grid. The Gaussian scatters each particle on
+the grid points within reach (a product recurrence for exp, erf for Phi) plus the steps of the
+contact lines. Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) and wall contacts are
+scattered directly with the exact line integrals. The time average equals the mean of
+:meth:`CG.evaluate` on every evaluated step's ``sim.contacts()`` to round-off
+(``tests/test_cg_compiled.py``), and the trajectory is unchanged. ``latest`` is then the state at
+the end of the run (coarse-grained when read), ``keep`` and ``series`` are unavailable.
+
+**Python-level evaluation** (everything else: snapshots, selections, 2D/3D and cylindrical grids,
+gradients, ``every`` in seconds, MPI): on the trigger, one compiled nogil pass
 (:func:`pydpm._ext.cg.runtime_sum`) reads the engine's records of the last step through
-``Engine.cg_records()`` (views, no dict, no copies) and the particle arrays: fabric and contact
-counts are summed per particle, and on a 1D grid (resolved axis not periodic) each contact's
-line integral is regrouped exactly into per-particle sums scattered with the particle (the
-1D cumulative function) plus a step on the grid points between its ends, so that a contact costs
-O(1); buffers are kept on the CG object. Selections and cylindrical grids use the general
+``Engine.cg_records()`` and the particle arrays (Cartesian and O grids without selection; on a
+1D grid each contact's line integral is regrouped exactly into per-particle sums plus a step on
+the grid points between its ends); selections and cylindrical grids use the general
 :meth:`CG.evaluate` on ``sim.contacts()``.
 
-Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 2.7 x 10^4 contacts, Z grid of
-100 points, Lucy cutoff one diameter, CPU time on the shared 2-core development machine at load
-~13): a time step 4.5 ms; recording contacts and running in one-step blocks alone +11-18 %; one
-evaluation ~4 ms (particle pass ~1.4 ms, contacts ~2 ms; ~44 ms before the fused kernel);
-evaluating every step costs ~+120 % of a step (kinetic fields only ~+50 %), not the 20 % aimed
-at: for every-step use evaluate every few steps or use ``contacts=False``.
+Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 1.9-2.5 x 10^4 contacts, Z grid of
+100 points, cutoff one diameter, every step, CPU time on the shared 2-core development machine
+at load ~5-9; the ratios vary by ~+-10 points between invocations): a time step 3.2-4.3 ms;
+light records and the hook call alone +3..10 %; Lucy with density, velocity and kinetic stress
++2..19 % (one accumulation 0.36-0.41 ms, 10-12 % of a step: under the 20 % aimed at); Lucy with
+contact stress too +33..68 % (accumulation 1.4-1.6 ms, 37-46 % of a step: not under 20 %); Lucy
+with every field +80..107 %; Gaussian +30..39 % (kinetic) and +124..158 % (with contact stress,
+erf per particle and grid point); the Python-level path with every field +124..138 %.
 """
 from __future__ import annotations
 
@@ -201,6 +224,99 @@ def _evaluate_all(cg: CG, sim, contacts=True) -> Fields:
     return cg.fields
 
 
+# ---------------------------------------------------------------- compiled accumulation
+# field groups of the compiled accumulator (bit flags, see pydpm._ext.cg.Accumulator) and the
+# additive fields each group yields
+GROUPS = {"density": 1, "momentum": 2, "kinetic": 4, "number": 8, "fabric": 16, "contact": 32,
+          "boundary": 64}
+_ALL_GROUPS = 127
+# which groups a field name needs (derived names: the additive fields they are computed from)
+FIELD_GROUPS = {
+    "density": 1, "momentum": 2, "velocity": 1 | 2, "momentum_flux": 4,
+    "kinetic_stress": 1 | 2 | 4, "temperature": 1 | 2 | 4,
+    "number_density": 8, "volume_fraction": 8, "fabric": 16, "contact_number_density": 16,
+    "coordination_number": 8 | 16, "contact_stress": 32, "boundary_stress": 64,
+    "boundary_force_density": 64, "stress": 1 | 2 | 4 | 32 | 64, "pressure": 1 | 2 | 4 | 32 | 64,
+    "interaction_force_density": 0,
+}
+# accumulator columns (AC_* in cg.pyx): name, first column, per-point shape, group
+_AC_LAYOUT = (("density", 0, (), 1), ("momentum", 1, (3,), 2), ("momentum_flux", 4, "sym", 4),
+              ("number_density", 10, (), 8), ("volume_fraction", 11, (), 8),
+              ("fabric", 12, "sym", 16), ("contact_number_density", 18, (), 16),
+              ("contact_stress", 19, (3, 3), 32), ("boundary_stress", 28, (3, 3), 64),
+              ("boundary_force_density", 37, (3,), 64))
+_SYM = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
+
+
+def groups_for(fields, contacts=True):
+    """Group flags of the accumulator for the field names ``fields`` (unknown names: all)."""
+    g = 0
+    for name in fields:
+        g |= FIELD_GROUPS.get(name, _ALL_GROUPS)
+    if not contacts:
+        g &= ~(16 | 32 | 64)
+    return g or 1
+
+
+def _columns_for(groups):
+    """The columns the accumulator fills for ``groups`` (it fills a prefix of the particle
+    columns: see Accumulator)."""
+    if groups & 16:
+        nk = 19
+    elif groups & 8:
+        nk = 12
+    elif groups & 4:
+        nk = 10
+    elif groups & 2:
+        nk = 4
+    else:
+        nk = 1
+    out = []
+    for name, col, shape, grp in _AC_LAYOUT:
+        if col < 19 and col < nk or col >= 19 and groups & grp:
+            out.append((name, col, shape))
+    return out
+
+
+def sums_to_data(W, groups, scale=1.0):
+    """Additive field arrays from an accumulator's (G, 40) column sums times ``scale``."""
+    G = W.shape[0]
+    data = {}
+    for name, col, shape in _columns_for(groups):
+        if shape == "sym":
+            a = W[:, col:col + 6][:, _SYM].reshape(G, 3, 3)
+        else:
+            size = int(np.prod(shape))
+            a = W[:, col:col + size].reshape((G,) + shape)
+        data[name] = a * scale
+    if groups & 64:
+        data["interaction_force_density"] = np.zeros((G, 3))
+    return data
+
+
+def _compiled_reason(rcg, sim):
+    """Why ``rcg`` cannot accumulate in the compiled step loop of ``sim`` (None: it can)."""
+    g = rcg.grid
+    if rcg.average_mode != "time":
+        return "average='time' is needed (snapshots are written by Python)"
+    if rcg.keep:
+        return "keep=True keeps every evaluation (Python)"
+    if rcg.species is not None or rcg.mask is not None:
+        return "selections (species, mask) use the general CG"
+    if g.cylindrical or g.dim != 1 or int(g.n[0]) < 2:
+        return "only 1D Cartesian grids (X, Y or Z, at least 2 points) are compiled"
+    if rcg.gradients:
+        return "gradients are computed by the general path"
+    if rcg.every_steps is None:
+        return "a trigger in steps (every_steps) is needed"
+    if getattr(sim, "parallel", None) is not None:
+        return "MPI runs evaluate between steps"
+    per = tuple(sim.periodic) if rcg.periodic is None else tuple(rcg.periodic)
+    if per[int(g.dims[0])]:
+        return "the resolved axis must not be periodic"
+    return None
+
+
 class _StatAppender:
     """Append Fields to a ``.stat`` file in :func:`pydpm.cg.write_stat`'s format."""
 
@@ -325,7 +441,8 @@ class RuntimeCG:
     hdf5 : str, optional
         HDF5 output.
     fields : sequence of str
-        Fields written to the text file (additive or derived names).
+        Fields written to the text file (additive or derived names). The compiled accumulation
+        computes only the additive fields these names need.
     gradients : bool
         Also compute analytic gradients (Cartesian grids), e.g. ``stress_divergence``.
     keep : bool
@@ -336,11 +453,16 @@ class RuntimeCG:
         Time window of the average (s).
     periodic : 3 bools, optional
         Periodic axes for branch vectors; default the simulation's.
+    compiled : None, True or False
+        Accumulate in the engine's compiled step loop (see the module docstring): ``None``
+        where it applies, ``True`` to require it (``ConfigurationError`` naming the reason
+        where it does not, raised when a run starts), ``False`` for the Python-level path.
 
     Attributes
     ----------
     latest : Fields or None
-        The last evaluation (``latest.density``, ``latest.stress`` ...).
+        The last evaluation (``latest.density``, ``latest.stress`` ...); with the compiled
+        accumulation the state at the end of the last run.
     times : list of float
         Times of all evaluations (s).
     average : Fields
@@ -348,7 +470,8 @@ class RuntimeCG:
     snapshots : list of Fields
         All evaluations (``keep=True`` only).
     seconds : float
-        Wall-clock time spent in evaluations (s).
+        Wall-clock time spent in Python-level evaluations (s); the compiled accumulation's CPU
+        time is ``compiled.seconds``.
     """
 
     needs_simulation = True
@@ -356,7 +479,8 @@ class RuntimeCG:
 
     def __init__(self, grid, function, every=None, every_steps=None, species=None, mask=None,
                  average=None, file=None, hdf5=None, fields=DEFAULT_FIELDS, gradients=False,
-                 keep=False, contacts=True, t_min=-math.inf, t_max=math.inf, periodic=None):
+                 keep=False, contacts=True, t_min=-math.inf, t_max=math.inf, periodic=None,
+                 compiled=None):
         if not isinstance(grid, Grid):
             raise ConfigurationError(f"grid must be a pydpm.cg.Grid, got {type(grid).__name__}")
         if every is not None and every_steps is not None:
@@ -370,6 +494,8 @@ class RuntimeCG:
                                         int(every_steps) != every_steps or every_steps < 1):
             raise ConfigurationError(
                 f"every_steps must be a positive integer, got {every_steps!r}")
+        if compiled not in (None, True, False):
+            raise ConfigurationError(f"compiled must be None, True or False, got {compiled!r}")
         if average not in (None, "time"):
             raise ConfigurationError(f"average must be None or 'time', got {average!r}")
         if mask is not None and not callable(mask):
@@ -395,11 +521,19 @@ class RuntimeCG:
         self.file, self.hdf5 = file, hdf5
         self._cg = None
         self._cg_key = None
-        self.latest: Fields | None = None
+        self._latest: Fields | None = None
         self.times: list[float] = []
         self.snapshots: list[Fields] = []
         self.seconds = 0.0
         self.closed = False
+        # compiled accumulation (see attach_compiled)
+        self.compiled_mode = compiled
+        self.compiled = None            # pydpm._ext.cg.Accumulator while attached / after use
+        self.compiled_active = False
+        self.groups = groups_for(self.fields, self.contacts)
+        self._acc_key = None
+        self._last_step = -1
+        self._pending = None            # (sim, step) of the last compiled evaluation
 
     # ------------------------------------------------------------------ evaluation
     def _species_indices(self, sim):
@@ -487,13 +621,122 @@ class RuntimeCG:
                     out.append(f)
         self.seconds += _t.perf_counter() - t0
 
+    # ------------------------------------------------------------------ compiled path
+    def attach_compiled(self, sim) -> bool:
+        """Called by ``Simulation.run`` at its start: if this object can accumulate in the
+        compiled step loop (``average="time"``, no ``keep``, no selection, a 1D Cartesian grid
+        whose axis is not periodic, no gradients, ``every_steps``, a serial run; and
+        ``compiled`` is not False), prepare its :class:`pydpm._ext.cg.Accumulator` and return
+        True. The engine then calls it after every ``every_steps``-th step without returning
+        to Python; ``average``, ``times``, ``count`` and the files are brought up to date at
+        the end of the run. ``compiled=True`` raises if this object cannot be compiled."""
+        if self.compiled_mode is False or self.closed:
+            return False
+        why = _compiled_reason(self, sim)
+        if why is not None:
+            if self.compiled_mode:
+                raise ConfigurationError(f"compiled=True: {why}")
+            return False
+        from .._ext.cg import Accumulator
+
+        cg = self.cg_for(sim)
+        g, f = cg.grid, cg.function
+        key = (id(cg), id(sim))
+        if self.compiled is None or self._acc_key != key:
+            if self.compiled is not None and self.compiled.sums()[1]:
+                raise ConfigurationError("RuntimeCG: the compiled time average was started on "
+                                         "another simulation or grid")
+            L = g.hi - g.lo
+            lper = np.where(cg.periodic, L, 0.0).astype(float)
+            norm = f.norm(1) / g.averaged_length
+            self.compiled = Accumulator(int(g.dims[0]), float(g.gmin[0]), float(g.gh[0]),
+                                        int(g.n[0]), int(f.ftype), float(f.cutoff),
+                                        float(f.width), float(norm), lper, int(self.groups),
+                                        float(self._avg.t_min), float(self._avg.t_max),
+                                        float(REGROUP_TOL), int(self.every_steps))
+            self._acc_key = key
+        self.compiled.last_step = self._last_step
+        self.bind_compiled(sim)
+        self.compiled_active = True
+        self._pending = None
+        return True
+
+    def bind_compiled(self, sim) -> None:
+        """Before every block of steps: point the accumulator at the particle buffers."""
+        self.compiled.bind(sim.particles.mass, sim.particles.n)
+
+    def start_compiled(self, sim, index) -> None:
+        """At the start of a run: the evaluation of the current state if it is due (the
+        Python trigger's rule: ``step % every_steps == 0``, not twice at one step)."""
+        step = int(sim.engine.step)
+        if step % self.every_steps == 0 and step != self._last_step:
+            self.bind_compiled(sim)
+            sim.engine.call_cg_hook(index)
+            self._last_step = step
+
+    def detach_compiled(self, sim, last_step) -> None:
+        """At the end of a run: collect the evaluation times; ``latest`` becomes the state at
+        the end of the run if it was evaluated there (computed when first read)."""
+        self.compiled_active = False
+        if last_step is None:                  # the hooks were not installed
+            return
+        if self.compiled.error:
+            raise ConfigurationError("RuntimeCG: more particles than the accumulator was bound "
+                                     "to (internal error)")
+        self._last_step = int(last_step)
+        self.times.extend(float(t) for t in self.compiled.take_times())
+        if self._last_step == int(sim.engine.step) and self._last_step >= 0:
+            self._pending = (sim, self._last_step)
+
+    @property
+    def latest(self) -> Fields | None:
+        """The last evaluation. Compiled accumulation keeps no snapshots: there it is the state
+        at the end of the last run (if evaluated at that step), coarse-grained when first read
+        while the simulation is still at that step (else the one before)."""
+        p = self._pending
+        if p is not None:
+            sim, step = p
+            self._pending = None
+            if int(sim.engine.step) == step:
+                self._latest = self.evaluate(sim)
+        return self._latest
+
+    @latest.setter
+    def latest(self, value):
+        self._latest = value
+        self._pending = None
+
+    def _compiled_sums(self):
+        """(additive sums, count, time sum) of the compiled accumulation, or None."""
+        if self.compiled is None:
+            return None
+        W, count, tsum = self.compiled.sums()
+        if not count:
+            return None
+        return sums_to_data(W, self.groups), count, tsum
+
     # ------------------------------------------------------------------ results
     @property
     def average(self) -> Fields:
-        """Time average of the evaluations so far (``average="time"``)."""
+        """Time average of the evaluations so far (``average="time"``), compiled and Python
+        evaluations together."""
         if self._avg is None:
             raise ConfigurationError("average: construct RuntimeCG with average='time'")
-        return self._avg.result
+        comp = self._compiled_sums()
+        if comp is None:
+            return self._avg.result
+        data, count, tsum = comp
+        if self._avg.count:
+            py = self._avg._sum
+            data = {k: a + py[k] for k, a in data.items() if k in py}
+            ts = [t for t in self._avg.times if t is not None]
+            count += self._avg.count
+            tsum += float(np.sum(ts))
+        data = {k: a / count for k, a in data.items()}
+        lo, hi = self._avg.t_min, self._avg.t_max
+        return Fields(self.grid, data, time=tsum / count,
+                      meta={"function": repr(self.function), "averaged": count,
+                            "window": (lo, hi), "compiled": True})
 
     @property
     def count(self) -> int:
@@ -510,8 +753,11 @@ class RuntimeCG:
     # ------------------------------------------------------------------ output
     def flush(self) -> None:
         """End of a run: with averaging, (re)write the average to the output files."""
-        if self._avg is not None and self._avg.count:
-            res = self._avg.result
+        if self._stat is None and self._h5 is None:
+            return
+        comp = self.compiled is not None and self.compiled.sums()[1] > 0
+        if self._avg is not None and (self._avg.count or comp):
+            res = self.average
             for out in (self._stat, self._h5):
                 if out is not None:
                     out.rewrite(res)
@@ -538,18 +784,6 @@ class RuntimeCG:
         trig = f"every={self.every}" if self.every is not None else \
             f"every_steps={self.every_steps}"
         return f"RuntimeCG({self.grid!r}, {self.function!r}, {trig})"
-
-
-class _RecordOnly:
-    """A writer that only makes the engine record contacts every step (cost of recording)."""
-
-    needs_simulation = True
-    needs_contacts = True
-    every_steps = 1
-    every = None
-
-    def write_simulation(self, sim):
-        pass
 
 
 def benchmark_scene(n=10_000, seed=0, settle_steps=100):
@@ -581,30 +815,51 @@ def benchmark_scene(n=10_000, seed=0, settle_steps=100):
     return sim
 
 
-def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, sim=None):
-    """Cost of a runtime CG evaluated every step on a Z grid, relative to a time step.
+BENCH_FIELDS = ("density", "velocity", "kinetic_stress", "contact_stress")
+
+
+def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, sim=None,
+              python_path=True):
+    """Cost of runtime CG evaluated every step on a Z grid, relative to a time step.
 
     Scene :func:`benchmark_scene` (or ``sim``); grid ``Grid("Z", domain=sim.domain,
-    n=npoints)``, ``Lucy(cutoff)``. The variants are run ``rounds`` times, interleaved, each
-    for ``steps`` steps; CPU time per step (``time.process_time``), the least over the rounds
-    (robust on a shared machine). Returns a dict: ``step`` (no writer), ``step_record`` (a
-    writer that only makes the engine record contacts every step), ``step_with_cg``
-    (RuntimeCG with all fields every step), ``step_with_cg_kinetic`` (``contacts=False``),
-    ``cg`` (one evaluation of the recorded state), ``fraction = step_with_cg / step - 1``
-    (the target is < 0.2), ``fraction_record``, ``fraction_kinetic``. Run it with
-    ``python benchmarks/cg.py --runtime``.
+    n=npoints)``; Lucy of cutoff ``cutoff`` and the Gaussian of the same cutoff (width
+    cutoff/3). Every variant is a :class:`RuntimeCG` with ``every_steps=1`` and
+    ``average="time"`` (the compiled accumulation in the engine's step loop), fields
+    ``BENCH_FIELDS`` (density, velocity, kinetic and contact stress) unless said otherwise.
+    The variants are run ``rounds`` times, interleaved, each for ``steps`` steps; CPU time per
+    step (``time.process_time``), the least over the rounds (robust on a shared machine).
+
+    Returns a dict of seconds per step: ``step`` (no CG), ``record`` (light contact records
+    and the hook call every step, nothing accumulated: an empty time window), ``lucy``,
+    ``lucy_kinetic`` (density, velocity, kinetic stress: no contacts recorded), ``lucy_all``
+    (every field: also boundary stress and traction, fabric, coordination, volume fraction),
+    ``gauss``, ``gauss_kinetic``, and with ``python_path`` ``python`` (the Python-level
+    evaluation every step: ``compiled=False``, all fields, one-step blocks); ``fraction_X =
+    X / step - 1`` for each (the target is < 0.2), ``acc_X`` the CPU time of one compiled
+    accumulation (s), ``n`` and ``contacts_count``. Run it with ``python benchmarks/cg.py
+    --runtime``.
     """
     import time as _t
 
-    from .functions import Lucy
+    from .functions import Gaussian, Lucy
 
     if sim is None:
         sim = benchmark_scene(n, seed)
     grid = Grid("Z", domain=sim.domain, n=npoints)
-    full = RuntimeCG(grid, Lucy(cutoff))
-    kin = RuntimeCG(grid, Lucy(cutoff), contacts=False)
-    variants = {"step": None, "step_record": _RecordOnly(), "step_with_cg": full,
-                "step_with_cg_kinetic": kin}
+    kin = ("density", "velocity", "kinetic_stress")
+    variants = {
+        "step": None,
+        "record": RuntimeCG(grid, Lucy(cutoff), average="time", fields=BENCH_FIELDS,
+                            t_min=math.inf),
+        "lucy": RuntimeCG(grid, Lucy(cutoff), average="time", fields=BENCH_FIELDS),
+        "lucy_kinetic": RuntimeCG(grid, Lucy(cutoff), average="time", fields=kin),
+        "lucy_all": RuntimeCG(grid, Lucy(cutoff), average="time"),
+        "gauss": RuntimeCG(grid, Gaussian(cutoff / 3), average="time", fields=BENCH_FIELDS),
+        "gauss_kinetic": RuntimeCG(grid, Gaussian(cutoff / 3), average="time", fields=kin),
+    }
+    if python_path:
+        variants["python"] = RuntimeCG(grid, Lucy(cutoff), compiled=False, average="time")
     res = {k: math.inf for k in variants}
     sim.run(steps=2, progress=False)
     for _ in range(rounds):
@@ -616,19 +871,15 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
             res[name] = min(res[name], (_t.process_time() - t0) / steps)
             if w is not None:
                 sim.writers.remove(w)
-    sim.contacts()
-    ev = math.inf
-    for _ in range(rounds):
-        t0 = _t.process_time()
-        for _ in range(steps):
-            full.evaluate(sim)
-        ev = min(ev, (_t.process_time() - t0) / steps)
-    res["cg"] = ev
-    res["n"] = sim.particles.n
-    res["contacts_count"] = int(sum(np.asarray(a).sum() for a in
-                                    (sim.engine.cg_records()[2], sim.engine.cg_records()[6])))
     base = res["step"]
-    res["fraction"] = res["step_with_cg"] / base - 1.0
-    res["fraction_record"] = res["step_record"] / base - 1.0
-    res["fraction_kinetic"] = res["step_with_cg_kinetic"] / base - 1.0
+    for name, w in variants.items():
+        if w is None:
+            continue
+        res["fraction_" + name] = res[name] / base - 1.0
+        if w.compiled is not None and w.count:
+            res["acc_" + name] = w.compiled.seconds / w.count
+    res["n"] = sim.particles.n
+    c = sim.contacts()
+    res["contacts_count"] = int((c["j"] >= 0).sum())
+    res["wall_contacts_count"] = int((c["j"] < 0).sum())
     return res
