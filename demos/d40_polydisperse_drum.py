@@ -79,7 +79,7 @@ import numpy as np
 
 import pydpm
 from pydpm import detection, geometry, io, laws
-from pydpm.distributions import UniformVolume
+from pydpm.distributions import PowerLaw, UniformVolume
 
 try:
     from demos._common import parse
@@ -119,8 +119,15 @@ def build(p, detector=None):
     omega = math.sqrt(p["froude"] * 9.81 / p["drum_radius"])
     sim = pydpm.Simulation(species(p["E"]), seed=p["seed"], name="polydisperse_drum",
                            dt=time_step(r_min, p["dt_ratio"], p["E"]), detection=detector)
-    drum = geometry.RotatingDrum(p["drum_radius"], p["length"], omega,
-                                 UniformVolume(r_min, p["r_max"]), species="glass",
+    # "particle-volume" (default): each bead's volume uniform (most beads large);
+    # "size-by-volume": equal total volume in every radius interval (PowerLaw -3: most beads
+    # small), the other reading of "a uniform volume distribution" (benchmarks/drum_hgrid.py)
+    psd = p.get("psd", "particle-volume")
+    if psd not in ("particle-volume", "size-by-volume"):
+        raise ValueError(f"psd: 'particle-volume' or 'size-by-volume', got {psd!r}")
+    sizes = UniformVolume(r_min, p["r_max"]) if psd == "particle-volume" else \
+        PowerLaw(r_min, p["r_max"], -3.0)
+    drum = geometry.RotatingDrum(p["drum_radius"], p["length"], omega, sizes, species="glass",
                                  fill=p["fill"], ends="periodic", ramp=p["ramp"],
                                  start=p["settle"], seed=p["seed"]).install(sim)
     return sim, drum
