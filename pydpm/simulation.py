@@ -661,9 +661,13 @@ class Simulation:
 
     def _block_limit(self):
         # bound the work per compiled call so that the progress bar and Ctrl-C stay responsive
-        n = self.parallel.n_global if (self.parallel is not None and self.parallel.active) \
-            else self.particles.n        # MPI: the same blocks on every rank
-        return max(1, 200_000 // max(n, 1))
+        par = self.parallel
+        if par is not None and par.active:
+            # MPI: the same blocks on every rank, sized by the mean particles per rank; each
+            # block costs collectives, and run_block steps in Python (Ctrl-C stays responsive)
+            n = par.n_global // max(par.size, 1)
+            return max(50, 200_000 // max(n, 1))
+        return max(1, 200_000 // max(self.particles.n, 1))
 
     def _steps_until(self, ev):
         if isinstance(ev, Trigger):
