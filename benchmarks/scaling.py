@@ -100,6 +100,8 @@ def worker(a):
     if par is not None:
         par.comm.Barrier()
         ex0, rf0 = par.exchange_seconds, par.refresh_seconds
+        ph0 = dict(par.phase)
+        fx0, fu0 = par.fast_exchanges, par.full_exchanges
     t0 = time.perf_counter()
     sim.run(steps=a.steps, progress=False)
     if par is not None:
@@ -113,7 +115,15 @@ def worker(a):
         res.update(ghosts_per_rank=g / par.size,
                    exchange_seconds=par.allreduce(par.exchange_seconds - ex0, "max"),
                    refresh_seconds=par.allreduce(par.refresh_seconds - rf0, "max"),
-                   band=par.band(), dims=list(par.decomp.dims))
+                   band=par.band(), dims=list(par.decomp.dims),
+                   fast_exchanges=par.fast_exchanges - fx0,
+                   full_exchanges=par.full_exchanges - fu0,
+                   migrated_per_exchange=par.allreduce(float(par.migrated)) /
+                   max(par.fast_exchanges, 1))
+        names = sorted(par.phase)
+        vals = np.array([par.phase[k] - ph0.get(k, 0.0) for k in names])
+        res["phases_max"] = dict(zip(names, par.allreduce(vals, "max").tolist()))
+        res["phases_rank0"] = dict(zip(names, vals.tolist()))
         if par.rank != 0:
             return
     print("RESULT " + json.dumps(res), flush=True)

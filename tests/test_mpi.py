@@ -73,6 +73,8 @@ def test_two_ranks_match_serial(scene, tmp_path):
     run([scene, 1500, tmp_path / "p.npz"], 2)
     a, b = load(tmp_path / "s.npz"), load(tmp_path / "p.npz")
     assert int(b["ranks"]) == 2 and int(b["exchanges"]) >= 2
+    # the incremental exchange ran and moved particles between the ranks
+    assert int(b["fast_exchanges"]) >= 1 and float(b["migrated"]) > 0
     assert_same_state(a, b, 1e-9)
     assert int(a["n_contacts"]) == int(b["n_contacts"]) > 50
     np.testing.assert_allclose(b["kinetic"], a["kinetic"], rtol=1e-8)
@@ -92,6 +94,7 @@ def test_mass_and_count_conserved_with_insertion_and_deletion(tmp_path):
         assert r["b1_n_removed"] > 0
         assert r["b0_n_inserted"] - r["b1_n_removed"] == len(r["id"])
     assert a["b0_n_inserted"] == b["b0_n_inserted"]
+    assert int(b["fast_exchanges"]) >= 1 and float(b["migrated"]) > 0
     assert a["b1_n_removed"] == b["b1_n_removed"]
     np.testing.assert_allclose(b["b1_mass_removed"], a["b1_mass_removed"], rtol=1e-12)
     assert_same_state(a, b, 1e-8)

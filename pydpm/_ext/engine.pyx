@@ -1212,11 +1212,27 @@ cdef class Engine:
         buffers, one row per particle buffer row)."""
         return np.asarray(self.vd), np.asarray(self.wd)
 
-    def seed_history(self, pair_key, pair_hist, wall_key, wall_hist):
+    def list_views(self):
+        """The candidate lists as views (no copies), for the MPI exchange: pair i, j, key,
+        history (P, max(hsize, 1)); wall particle, key, history; the cached id order."""
+        return (np.asarray(self.pi)[:self.npairs], np.asarray(self.pj)[:self.npairs],
+                np.asarray(self.pkey)[:self.npairs], np.asarray(self.phist)[:self.npairs],
+                np.asarray(self.qp)[:self.nq], np.asarray(self.qkey)[:self.nq],
+                np.asarray(self.qhist)[:self.nq], self._idperm)
+
+    def seed_history(self, pair_key, pair_hist, wall_key, wall_hist, pair_i=None, pair_j=None,
+                     id_perm=None):
         """Replace the contact lists by bare (key, history) rows and ask for a rebuild: the
         rebuild carries history to the new lists by key. Used when particles were moved
         between processes (the lists' indices are stale then, the keys are not). A key may
-        repeat (with equal rows): the carry takes the first."""
+        repeat (with equal rows): the carry takes the first. With pair_i/pair_j (current
+        indices, lower id first) the rebuild carries pair history by a merge on the indices
+        instead; wall keys must then be ascending. id_perm: the owned rows in id order (the
+        rebuild checks it)."""
+        if pair_i is not None:
+            self._seed_indexed(pair_i, pair_j, pair_key, pair_hist, wall_key, wall_hist,
+                               id_perm)
+            return
         pk = np.ascontiguousarray(pair_key, np.int64)
         wk = np.ascontiguousarray(wall_key, np.int64)
         hs = max(self.hsize, 1)
@@ -1239,6 +1255,31 @@ cdef class Engine:
         self.qw = np.zeros(len(wk), np.int32)
         self.qs = np.zeros(len(wk), np.int32)
         self.nq = len(wk)
+        self.needs_rebuild = True
+        self.detector_built = False
+        self.csr_valid = False
+        self.forces_valid = False
+        self.recorded = False
+
+    def _seed_indexed(self, pair_i, pair_j, pair_key, pair_hist, wall_key, wall_hist,
+                      id_perm):
+        cdef int hw = max(self.hsize, 1)
+        pk = np.ascontiguousarray(pair_key, np.int64)
+        wk = np.ascontiguousarray(wall_key, np.int64)
+        self.pi = np.ascontiguousarray(pair_i, np.int32)
+        self.pj = np.ascontiguousarray(pair_j, np.int32)
+        self.pkey = pk
+        self.phist = np.ascontiguousarray(pair_hist, np.float64).reshape(len(pk), hw)
+        self.pimg = np.zeros((len(pk), 3), np.int8)
+        self.npairs = len(pk)
+        self.carry_by_key = False
+        self.qkey = wk
+        self.qhist = np.ascontiguousarray(wall_hist, np.float64).reshape(len(wk), hw)
+        self.qp = np.zeros(len(wk), np.int32)
+        self.qw = np.zeros(len(wk), np.int32)
+        self.qs = np.zeros(len(wk), np.int32)
+        self.nq = len(wk)
+        self._idperm = None if id_perm is None else np.ascontiguousarray(id_perm, np.int32)
         self.needs_rebuild = True
         self.detector_built = False
         self.csr_valid = False

@@ -177,6 +177,8 @@ def _dtype(arr):
     return MPI.DOUBLE if arr.dtype == np.float64 else MPI.INT64_T
 
 
+_ERR_CODES = 16        # engine error codes are small integers (0 = none)
+
 # counters of boundaries that each rank accumulates for its own particles
 _COUNTERS = ("n_removed", "mass_removed", "mass_plus", "mass_minus", "n_plus", "n_minus")
 
@@ -204,6 +206,12 @@ class Parallel:
         self.refresh_seconds = 0.0       # wall time in per-step ghost refreshes
         _abort_on_uncaught_exception(comm)
         self.ghost_rows_sent = 0
+        self.phase = {}                  # wall seconds per phase of the step (see _tick)
+        self.full_exchanges = 0
+        self.fast_exchanges = 0
+        self.migrated = 0
+        self._fast_ok = False            # the incremental exchange needs a previous one
+        self._walls_summed = False       # run_block's last reduction summed the wall forces
 
     # ------------------------------------------------------------------ small collectives
     def allreduce(self, value, op="sum"):
@@ -343,6 +351,7 @@ class Parallel:
         self._compact(np.flatnonzero(self.decomp.owner(x) == self.rank))
         self.active = True
         self.dirty = True
+        self._fast_ok = False
 
     def _wrapped(self, x):
         sim = self.sim
@@ -364,12 +373,257 @@ class Parallel:
         return 2.0 * rmax + float(sim.engine.skin) * (1.0 + 1e-9) + 1e-12 * (1.0 + rmax)
 
     def exchange(self):
-        """Migration, ghosts and contact history: a collective full re-distribution."""
+        """Migration, ghosts and contact history. After a candidate-list expiry (nothing
+        changed but positions) the incremental compiled exchange; after particles were added,
+        removed or reordered, or before the first step, the full re-distribution."""
         t0 = _time.perf_counter()
         try:
-            self._exchange()
+            if self.dirty or not self._fast_ok:
+                self._exchange()
+                self.full_exchanges += 1
+                self._tick("exchange_full", t0)
+            else:
+                self._exchange_fast()
         finally:
             self.exchange_seconds += _time.perf_counter() - t0
+        self._fast_ok = True
+
+    def _tick(self, name, t0):
+        """Add the time since t0 to phase `name`; returns now."""
+        t = _time.perf_counter()
+        self.phase[name] = self.phase.get(name, 0.0) + (t - t0)
+        return t
+
+    def _row_views(self):
+        """Every particle buffer and the dashpots' vd, wd as (rows, bytes) uint8 views: one
+        packed row per particle (the layout of the migration and ghost messages)."""
+        b = self.sim.particles.buffers
+        vd, wd = self.sim.engine.predicted_velocities()
+        out = []
+        for k in sorted(b):
+            a = b[k]
+            out.append(a.view(np.uint8).reshape(a.shape[0], -1))
+        for a in (vd, wd):
+            out.append(a.view(np.uint8).reshape(a.shape[0], -1))
+        return out
+
+    def _alltoallv_bytes(self, segs, counts_row):
+        """Send segs[r] (uint8 arrays) to every rank r; returns the received segments."""
+        MPI = self.MPI
+        K = self.size
+        sc = np.array([len(x) for x in segs], np.int64)
+        rc = np.empty(K, np.int64)
+        self.comm.Alltoall(sc, rc)
+        send = np.concatenate(segs) if K else np.zeros(0, np.uint8)
+        recv = np.empty(int(rc.sum()), np.uint8)
+        sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
+        rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
+        self.comm.Alltoallv([send, (sc, sd), MPI.BYTE], [recv, (rc, rd), MPI.BYTE])
+        return [recv[rd[r]:rd[r] + rc[r]] for r in range(K)]
+
+    def _neighbours(self, band):
+        """Ranks whose cell lies within `band` of ours (minimum image on periodic axes)."""
+        D = self.decomp
+        L = D.hi - D.lo
+        me = self.rank
+        out = []
+        for r in range(self.size):
+            if r == me:
+                continue
+            d2 = 0.0
+            for a in range(3):
+                lo, hi = D.box_lo[me, a], D.box_hi[me, a]
+                rlo, rhi = D.box_lo[r, a], D.box_hi[r, a]
+                gaps = [max(rlo - hi, lo - rhi, 0.0)]
+                if D.periodic[a]:
+                    for s in (-L[a], L[a]):
+                        gaps.append(max(rlo + s - hi, lo - rhi - s, 0.0))
+                g = min(gaps)
+                d2 += g * g
+            if d2 < band * band:
+                out.append(r)
+        return np.asarray(out, np.int32)
+
+    def _exchange_fast(self):
+        """Incremental exchange (positions changed only): emigrants (found by a compiled pass)
+        go to their new owners with the history of their pairs and wall contacts, immigrants
+        fill the emigrants' rows, ghosts are re-selected among the particles near the cell's
+        faces, and the old pair list, renumbered, carries history by the engine's index
+        merge. Particle rows travel as packed bytes, one message per rank and round."""
+        from .._ext import exchange as X
+        t0 = _time.perf_counter()
+        sim = self.sim
+        p, e = sim.particles, sim.engine
+        D = self.decomp
+        K, me = self.size, self.rank
+        forces_valid = e.forces_valid
+        n_old, g_old = p.n, self.nghost
+        N_old = n_old + g_old
+        b = p.buffers
+        hs = max(e.hsize, 0)
+        g = self._geom
+        # 1. wrap, owners, emigrants (sorted by destination), their history rows
+        owner = np.empty(n_old, np.int64)
+        X.classify(b["position"], n_old, g["lo"], g["hi"], g["per"], g["cutv"], g["coff"],
+                   g["dims"], me, owner)
+        emig = np.flatnonzero(owner != me).astype(np.int64)
+        dest = np.full(N_old, -1, np.int64)
+        dest[emig] = owner[emig]
+        gowner = np.full(N_old, -1, np.int64)
+        gowner[n_old:] = np.repeat(np.arange(K, dtype=np.int64), self.recv_counts)
+        pi, pj, pk, ph, qp, qk, qh, perm = e.list_views()
+        prow, pcnt = X.route_pairs(pi, pj, pk, ph, len(pk), hs, dest, gowner, K)
+        qrow, qcnt = X.route_walls(qp, qk, qh, len(qk), hs, dest, K)
+        by_dest = emig[np.argsort(owner[emig], kind="stable")]
+        ecnt = np.bincount(owner[emig], minlength=K).astype(np.int64)
+        views = self._row_views()
+        RB = sum(v.shape[1] for v in views)
+        F = np.empty((len(by_dest), RB), np.uint8)
+        X.pack_rows(views, by_dest, F)
+        old_ids = np.concatenate([b["id"][emig], b["id"][n_old:N_old]])
+        t0 = self._tick("x_classify_pack", t0)
+        # 2. one message per rank: [particle rows | pair rows | wall rows] with a header
+        HB = (1 + hs) * 8
+        segs = []
+        e0 = p0 = q0 = 0
+        for r in range(K):
+            hdr = np.array([ecnt[r], pcnt[r], qcnt[r]], np.int64).view(np.uint8)
+            segs.append(np.concatenate([
+                hdr, F[e0:e0 + ecnt[r]].reshape(-1),
+                prow[p0:p0 + pcnt[r]].view(np.uint8).reshape(-1),
+                qrow[q0:q0 + qcnt[r]].view(np.uint8).reshape(-1)]))
+            e0 += ecnt[r]
+            p0 += pcnt[r]
+            q0 += qcnt[r]
+        recv = self._alltoallv_bytes(segs, None)
+        rF, rP, rQ = [], [], []
+        for seg in recv:
+            ne_, np_, nq_ = (int(v) for v in np.frombuffer(seg[:24].tobytes(), np.int64))
+            c = 24
+            rF.append(seg[c:c + ne_ * RB].reshape(ne_, RB))
+            c += ne_ * RB
+            rP.append(seg[c:c + np_ * HB].view(np.float64).reshape(np_, 1 + hs))
+            c += np_ * HB
+            rQ.append(seg[c:c + nq_ * HB].view(np.float64).reshape(nq_, 1 + hs))
+        rF = np.ascontiguousarray(np.concatenate(rF)) if rF else np.zeros((0, RB), np.uint8)
+        rP = np.ascontiguousarray(np.concatenate(rP))
+        rQ = np.ascontiguousarray(np.concatenate(rQ))
+        m = len(rF)
+        t0 = self._tick("x_migrate_comm", t0)
+        # 3. immigrants into the emigrants' rows (then after the last row); fill the rest
+        imm_dst, msrc, mdst, newpos, n_new = X.placement(emig, n_old, m)
+        self._ensure_capacity(max(n_old, n_new))
+        views = self._row_views()
+        X.move_rows(views, msrc, mdst)
+        X.unpack_rows(views, rF, imm_dst)
+        p._n = n_new
+        p._version += 1
+        t0 = self._tick("x_place", t0)
+        # 4. ghosts: our particles near a cut face, tested against each neighbour's cell
+        x = b = None
+        b = p.buffers
+        x = b["position"]
+        cand = np.empty(max(n_new, 1), np.int32)
+        mc = X.near_faces(x, n_new, D.box_lo[me], D.box_hi[me], g["cut"], self._band, cand)
+        cnt = np.zeros(K, np.int64)
+        send_idx = X.ghost_select(x, cand, mc, self._nbr, D.box_lo, D.box_hi, g["per"], g["L"],
+                                  self._band, K, cnt)
+        G = np.empty((len(send_idx), RB), np.uint8)
+        X.pack_rows(views, send_idx, G)
+        segs, c = [], 0
+        for r in range(K):
+            segs.append(G[c:c + cnt[r]].reshape(-1))
+            c += cnt[r]
+        t0 = self._tick("x_ghost_select", t0)
+        recv = self._alltoallv_bytes(segs, None)
+        rc = np.array([len(s) // RB for s in recv], np.int64)
+        gng = int(rc.sum())
+        t0 = self._tick("x_ghost_comm", t0)
+        self._ensure_capacity(n_new + gng)
+        views = self._row_views()
+        b = p.buffers
+        if gng:
+            X.unpack_rows(views, np.ascontiguousarray(np.concatenate(recv)).reshape(gng, RB),
+                          np.arange(n_new, n_new + gng, dtype=np.int64))
+        self.nghost = gng
+        self.send_idx = send_idx
+        self.send_counts = cnt
+        self.recv_counts = rc
+        # 5. history: the old lists in the new indices plus the immigrants' rows
+        sidx = np.concatenate([imm_dst, np.arange(n_new, n_new + gng, dtype=np.int64)])
+        sid = b["id"][sidx]
+        o = np.argsort(sid, kind="stable")
+        sids, sidx = np.ascontiguousarray(sid[o]), np.ascontiguousarray(sidx[o])
+        newidx = np.empty(N_old, np.int64)
+        newidx[:n_old] = newpos
+        moved = X.lookup_ids(sids, sidx, old_ids)
+        newidx[emig] = moved[:len(emig)]
+        newidx[n_old:] = moved[len(emig):]
+        npi, npj, nk, nh = X.renumber_pairs(pi, pj, pk, ph, len(pk), hs, newidx, n_new, rP,
+                                            sids, sidx)
+        hw = max(hs, 1)
+        if len(qk):
+            nq = newidx[qp]
+            keep = np.flatnonzero((nq >= 0) & (nq < n_new) & (dest[qp] < 0))
+        else:
+            keep = np.zeros(0, np.int64)
+        wk = np.concatenate([qk[keep], X.decode_keys(rQ)])
+        wh = np.zeros((len(wk), hw))
+        if hs:
+            wh[:len(keep), :hs] = qh[keep, :hs]
+            wh[len(keep):, :hs] = rQ[:, 1:]
+        if len(rQ):
+            o = np.argsort(wk, kind="stable")
+            wk, wh = wk[o], wh[o]
+        # the owned rows in id order: the old order without emigrants, merged with immigrants
+        new_perm = None
+        if perm is not None and len(perm) == n_old:
+            a = newpos[np.asarray(perm)]
+            a = a[a >= 0]
+            ids = b["id"]
+            im_sorted = imm_dst[np.argsort(ids[imm_dst], kind="stable")]
+            at = np.searchsorted(ids[a], ids[im_sorted])
+            new_perm = np.insert(a, at, im_sorted)
+        e.seed_history(nk, nh, wk, wh, pair_i=npi, pair_j=npj, id_perm=new_perm)
+        sim._bind()
+        self._set_refresh_layout()
+        t0 = self._tick("x_history", t0)
+        e.rebuild()
+        e.forces_valid = forces_valid
+        self.exchanges += 1
+        self.fast_exchanges += 1
+        self.migrated += m
+        self._tick("x_rebuild", t0)
+
+    def _geometry(self, band):
+        """Numbers of the decomposition for the compiled passes (set at each full exchange)."""
+        D = self.decomp
+        sim = self.sim
+        if sim.domain is not None:
+            lo, hi = (np.asarray(v, float) for v in sim.domain)
+        else:
+            lo, hi = np.zeros(3), np.ones(3)
+        per = np.asarray(sim.periodic, bool) & (sim.domain is not None)
+        self._geom = dict(
+            lo=np.ascontiguousarray(lo, float), hi=np.ascontiguousarray(hi, float),
+            per=per.astype(np.int32), L=np.ascontiguousarray(hi - lo, float),
+            cutv=np.ascontiguousarray(np.concatenate([np.zeros(0)] + list(D.cuts)), float),
+            coff=np.concatenate([[0], np.cumsum([len(c) for c in D.cuts])]).astype(np.int32),
+            dims=np.asarray(D.dims, np.int32),
+            cut=(np.asarray(D.dims) > 1).astype(np.int32))
+        self._band = band
+        self._nbr = self._neighbours(band)
+
+    def _set_refresh_layout(self):
+        """Message layout of the per-step ghost refresh: to every other rank the two step
+        flags, then 15 numbers per ghost it holds of ours."""
+        K, me = self.size, self.rank
+        sc = np.where(np.arange(K) == me, 0, 2 + 15 * self.send_counts).astype(np.int64)
+        rc = np.where(np.arange(K) == me, 0, 2 + 15 * self.recv_counts).astype(np.int64)
+        self._send_buf = np.empty(int(sc.sum()))
+        self._recv_buf = np.empty(int(rc.sum()))
+        self._refresh_layout = ((sc, np.concatenate([[0], np.cumsum(sc)[:-1]])),
+                                (rc, np.concatenate([[0], np.cumsum(rc)[:-1]])))
 
     def _exchange(self):
         sim = self.sim
@@ -483,11 +737,7 @@ class Parallel:
         vd, wd = e.predicted_velocities()
         vd[p.n:p.n + g] = vdg
         wd[p.n:p.n + g] = wdg
-        self._recv_buf = np.empty((g, 15))
-        self._send_buf = np.empty((len(self.send_idx), 15))
-        sc, rc = self.send_counts * 15, self.recv_counts * 15      # the refreshes' layout
-        self._refresh_layout = ((sc, np.concatenate([[0], np.cumsum(sc)[:-1]])),
-                                (rc, np.concatenate([[0], np.cumsum(rc)[:-1]])))
+        self._geometry(band)
         # 5. history: ours, then what came with the immigrants (same values where both)
         allk = np.concatenate([pk, rpk.reshape(-1)])
         hw = max(hs, 1)
@@ -502,6 +752,7 @@ class Parallel:
         wh = np.concatenate([rows(qh, len(qk)), rows(rqh, len(rqk))])
         e.seed_history(allk, allh, wk, wh)
         self.sim._bind()
+        self._set_refresh_layout()
         self.n_global = int(self.allreduce(float(p.n)))
         e.rebuild()
         # owned particles brought their forces along: still valid unless particles were
@@ -510,35 +761,31 @@ class Parallel:
         self.dirty = False
         self.exchanges += 1
 
-    def refresh_ghosts(self):
-        """Owners send the ghosts' state after the drift (every step without a rebuild)."""
+    def refresh_ghosts(self, far=False, error=0):
+        """Owners send the ghosts' state after the drift, and every rank its two step flags
+        (needs a rebuild, error) to every other rank in the same message: returns the flags'
+        maximum over all ranks. The ghosts' rows are written only when no flag is set (a
+        rebuild re-sends the ghosts anyway)."""
+        from .._ext import exchange as X
         t0 = _time.perf_counter()
-        self._refresh()
-        self.refresh_seconds += _time.perf_counter() - t0
-
-    def _refresh(self):
         e = self.sim.engine
         n = self.sim.particles.n
         b = self.sim.particles.buffers
         vd, wd = e.predicted_velocities()
-        s = self._send_buf
-        i = self.send_idx
-        s[:, 0:3] = b["position"][i]
-        s[:, 3:6] = b["velocity"][i]
-        s[:, 6:9] = b["angular_velocity"][i]
-        s[:, 9:12] = vd[i]
-        s[:, 12:15] = wd[i]
-        r = self._recv_buf
+        X.refresh_pack(b["position"], b["velocity"], b["angular_velocity"], vd, wd,
+                       self.send_idx, self.send_counts, self.rank, float(far), float(error),
+                       self._send_buf)
         (sc, sd), (rc, rd) = self._refresh_layout
         D = self.MPI.DOUBLE
-        self.comm.Alltoallv([s, (sc, sd), D], [r, (rc, rd), D])
-        g = self.nghost
-        b["position"][n:n + g] = r[:, 0:3]
-        b["velocity"][n:n + g] = r[:, 3:6]
-        b["angular_velocity"][n:n + g] = r[:, 6:9]
-        vd[n:n + g] = r[:, 9:12]
-        wd[n:n + g] = r[:, 12:15]
-        self.ghost_rows_sent += len(i)
+        self.comm.Alltoallv([self._send_buf, (sc, sd), D], [self._recv_buf, (rc, rd), D])
+        flags = np.array([float(far), float(error)])
+        X.refresh_flags(self._recv_buf, self.recv_counts, self.rank, flags)
+        if not flags.any():
+            X.refresh_unpack(self._recv_buf, self.recv_counts, self.rank, n, b["position"],
+                             b["velocity"], b["angular_velocity"], vd, wd)
+            self.ghost_rows_sent += len(self.send_idx)
+        self.refresh_seconds += self._tick("refresh_sync", t0) - t0
+        return flags
 
     # ------------------------------------------------------------------ the loop
     def run_block(self, nsteps, record):
@@ -546,46 +793,66 @@ class Parallel:
         sim, e = self.sim, self.sim.engine
         if not self.active:
             self.setup()
-        if self.allreduce(1.0 if (self.dirty or e.needs_rebuild) else 0.0, "max"):
+        t0 = _time.perf_counter()
+        go = self.allreduce(1.0 if (self.dirty or e.needs_rebuild) else 0.0, "max")
+        self._tick("block_start", t0)
+        if go:
             self.exchange()
         if not e.forces_valid:
             e.compute_forces(record=False)
-        flags = np.zeros(2)
-        out = np.zeros(2)
         done = 0
+        tick = self._tick
         for s in range(nsteps):
             # a rank whose last step failed does not start another one; all stop together
+            t0 = _time.perf_counter()
             far = e.half_step() if not e.error else False
-            flags[0] = 1.0 if far else 0.0
-            flags[1] = float(e.error)
-            self.comm.Allreduce(flags, out, op=self.MPI.MAX)
+            tick("half_step", t0)
+            out = self.refresh_ghosts(far, e.error)      # also all ranks' flags
             if out[1]:
                 break
             if out[0]:
                 self.exchange()
-            else:
-                self.refresh_ghosts()
+            t0 = _time.perf_counter()
             e.finish_step(record and s == nsteps - 1)
+            tick("finish_step", t0)
             done += 1
-        flags[0] = 0.0
-        flags[1] = float(e.error)
-        self.comm.Allreduce(flags, out, op=self.MPI.MAX)
-        if out[1] and not e.error:
-            e.error = int(out[1])
-            e.err_i = -1
-            e.err_j = -1
+        # one reduction ends the block: every rank's error code (one count per code, the
+        # highest code present wins, as a maximum would) and the wall forces and torques
+        t0 = _time.perf_counter()
+        self._sum_walls(extra=_ERR_CODES, error=e.error)
+        self._tick("block_end", t0)
         return done
 
     def sum_walls(self):
-        """Wall forces and torques summed over ranks (each rank holds its particles' part)."""
-        if not self.sim.walls:
+        """Wall forces and torques summed over ranks (each rank holds its particles' part);
+        nothing to do right after run_block, whose last reduction summed them."""
+        if self._walls_summed:
+            self._walls_summed = False
             return
-        v = self.sim.engine.wall_views()
+        self._sum_walls()
+
+    def _sum_walls(self, extra=0, error=0):
+        e = self.sim.engine
         W = len(self.sim.walls)
-        buf = np.concatenate([v["force"][:W].reshape(-1), v["torque"][:W].reshape(-1)])
-        tot = self.allreduce(buf)
-        v["force"][:W] = tot[:3 * W].reshape(W, 3)
-        v["torque"][:W] = tot[3 * W:].reshape(W, 3)
+        v = e.wall_views() if W else None
+        buf = np.zeros(6 * W + extra)
+        if W:
+            buf[:3 * W] = v["force"][:W].reshape(-1)
+            buf[3 * W:6 * W] = v["torque"][:W].reshape(-1)
+        if extra and error:
+            buf[6 * W + min(int(error), extra - 1)] = 1.0
+        tot = np.empty_like(buf)
+        self.comm.Allreduce(buf, tot, op=self.MPI.SUM)
+        if W:
+            v["force"][:W] = tot[:3 * W].reshape(W, 3)
+            v["torque"][:W] = tot[3 * W:6 * W].reshape(W, 3)
+        self._walls_summed = bool(extra)
+        if extra:
+            codes = np.flatnonzero(tot[6 * W:] > 0.5)
+            if len(codes) and not e.error:
+                e.error = int(codes[-1])
+                e.err_i = -1
+                e.err_j = -1
 
     # ------------------------------------------------------------------ gathering
     def local_contacts(self):
@@ -596,6 +863,7 @@ class Parallel:
         if c is None:
             sim._prepare()
             sim.engine.compute_forces(record=True)
+            self._walls_summed = False
             self.sum_walls()
             sim._sync_walls_from_engine()
             c = sim.engine.contacts()

@@ -102,6 +102,10 @@ def main(argv=None):
         for name in ("n_inserted", "n_removed", "mass_removed"):
             if hasattr(b, name):
                 extra[f"b{k}_{name}"] = np.float64(getattr(b, name))
+    par = sim.parallel
+    if par is not None:
+        extra["fast_exchanges"] = np.float64(par.fast_exchanges)
+        extra["migrated"] = par.allreduce(float(par.migrated))
     if rank == 0:
         P = s.particles
         o = np.argsort(P.id)                 # serial snapshots are in index order
