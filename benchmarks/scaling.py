@@ -55,9 +55,19 @@ def scene_arrays(name):
     base = name.split("x")[0]
     if base not in ("s1", "d1") or name not in ("s1", "d1", "s1x10", "d1x10"):
         raise SystemExit(f"unknown scene {name} (s1, d1, s1x10, d1x10)")
-    d = _peers.make_scene("s1", os.path.join(OUT, "scenes", "s1")) if base == "s1" \
-        else _peers.make_scene("d1")
-    arr = _scenes.scene_to_pydpm_arrays(_peers.load_scene(d))
+    # the base scene's arrays are cached (generating S1 takes a minute; every configuration
+    # runs in its own process)
+    cache = os.path.join(OUT, "scenes", f"{base}_arrays.npz")
+    arr = None
+    if os.path.exists(cache):
+        with np.load(cache, allow_pickle=False) as f:
+            arr = {k: (f[k] if f[k].ndim else f[k][()]) for k in f.files}
+    if arr is None:
+        d = _peers.make_scene("s1", os.path.join(OUT, "scenes", "s1")) if base == "s1" \
+            else _peers.make_scene("d1")
+        arr = _scenes.scene_to_pydpm_arrays(_peers.load_scene(d))
+        os.makedirs(os.path.dirname(cache), exist_ok=True)
+        np.savez(cache, **{k: np.asarray(v) for k, v in arr.items()})
     if name == base:
         return arr
     L = arr["box_hi"][0] - arr["box_lo"][0]
@@ -101,14 +111,20 @@ def worker(a):
         par.comm.Barrier()
         ex0, rf0 = par.exchange_seconds, par.refresh_seconds
         ph0 = dict(par.phase)
+        pc0 = dict(par.phase_cpu)
         fx0, fu0 = par.fast_exchanges, par.full_exchanges
     t0 = time.perf_counter()
+    c0 = time.process_time()
     sim.run(steps=a.steps, progress=False)
     if par is not None:
         par.comm.Barrier()
     el = time.perf_counter() - t0
+    cpu = time.process_time() - c0
+    if par is not None:
+        cpu = par.allreduce(cpu, "max")
     res = dict(scene=a.scene, n=int(arr["n"]), steps=a.steps, threads=a.threads,
                ranks=par.size if par is not None else 1, mpi=bool(a.mpi), seconds=el,
+               cpu_seconds=cpu,
                us=el / (a.steps * arr["n"]) * 1e6, ke=sim.energies()["kinetic"])
     if par is not None:
         g = par.allreduce(float(par.nghost))
@@ -124,6 +140,8 @@ def worker(a):
         vals = np.array([par.phase[k] - ph0.get(k, 0.0) for k in names])
         res["phases_max"] = dict(zip(names, par.allreduce(vals, "max").tolist()))
         res["phases_rank0"] = dict(zip(names, vals.tolist()))
+        cpu = np.array([par.phase_cpu.get(k, 0.0) - pc0.get(k, 0.0) for k in names])
+        res["phases_cpu_max"] = dict(zip(names, par.allreduce(cpu, "max").tolist()))
         if par.rank != 0:
             return
     print("RESULT " + json.dumps(res), flush=True)
@@ -168,6 +186,8 @@ def main(argv=None):
                                                            "400 for S1x10)")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-mpi", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds over the configurations "
+                    "(interleaved); each configuration keeps its fastest")
     a = ap.parse_args(argv)
     if a.worker:
         a.steps = a.steps or 200
@@ -184,20 +204,44 @@ def main(argv=None):
                  ("threads=2", dict(threads=2))]
         if have_mpi:
             confs += [("ranks=1", dict(ranks=1)), ("ranks=2", dict(ranks=2))]
-        base = None
+        # rounds over the configurations (interleaved, so that a change of the machine's load
+        # hits all of them); each keeps its fastest round
+        runs = {label: [] for label, _ in confs}
+        for rep in range(a.repeat):
+            for label, kw in confs:
+                r = launch(scene, steps, **kw)
+                r["label"] = label
+                runs[label].append(r)
+        best = {}
+        for label, rs in runs.items():
+            best[label] = dict(min(rs, key=lambda x: x["seconds"]))
+            best[label]["rounds"] = [x["seconds"] for x in rs]
+        base = best["serial"]["seconds"]
+        base_cpu = best["serial"]["cpu_seconds"]
         for label, kw in confs:
-            r = launch(scene, steps, **kw)
-            r["label"] = label
-            base = base or r["seconds"]
+            r = best[label]
             r["speedup"] = base / r["seconds"]
+            r["cpu_speedup"] = base_cpu / r["cpu_seconds"]
             rows.append(r)
             extra = ""
             if "ghosts_per_rank" in r:
                 extra = (f"  ghosts/rank {r['ghosts_per_rank']:.0f}, exchanges "
                          f"{r['exchange_seconds']:.2f} s, ghost refresh "
                          f"{r['refresh_seconds']:.2f} s, cells {r['dims']}")
+            rounds = "/".join(f"{x:.2f}" for x in r["rounds"])
             print(f"{scene:6s} N={r['n']:6d} {label:10s} {r['us']:.3f} us/particle/step "
-                  f"({r['seconds']:.2f} s)  speed-up {r['speedup']:.2f}{extra}", flush=True)
+                  f"({r['seconds']:.2f} s; rounds {rounds})  speed-up {r['speedup']:.2f}  "
+                  f"CPU-time speed-up {r['cpu_speedup']:.2f}{extra}", flush=True)
+            if "phases_max" in r:
+                ph = r["phases_max"]
+                pc = r["phases_cpu_max"]
+                tot = r["seconds"] / r["steps"] * 1e3
+                print("    per step (ms, wall max over ranks / CPU): " + ", ".join(
+                    f"{k} {ph[k] / r['steps'] * 1e3:.3f}/{pc.get(k, 0) / r['steps'] * 1e3:.3f}"
+                    for k in sorted(ph, key=lambda k: -ph[k]) if ph[k] > 0) +
+                    f"; total {tot:.3f}; exchanges {r['fast_exchanges']} incremental + "
+                    f"{r['full_exchanges']} full, {r['migrated_per_exchange']:.1f} migrants "
+                    f"per exchange", flush=True)
     print(f"# load average after: {os.getloadavg()}")
     # model check against the measured 2-rank runs, then 10^8 particles on a cluster
     lines = []

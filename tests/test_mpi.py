@@ -137,3 +137,60 @@ def test_main_demo_unchanged_under_mpirun(tmp_path):
         np.testing.assert_allclose(sb.particles.position, sa.particles.position, atol=1e-12)
         np.testing.assert_allclose(sb.particles.velocity, sa.particles.velocity, atol=1e-9)
     assert np.abs(a[-1].particles.position - a[0].particles.position).max() > 1e-3   # moved
+
+
+@pytest.mark.parametrize("n_old,emig,m", [(10, [2, 5, 9], 1), (10, [7, 8, 9], 1),
+                                          (10, [0, 3], 5), (6, [0, 1, 2, 3, 4, 5], 0),
+                                          (8, [1, 6], 2)])
+def test_placement_fills_the_emigrants_rows(n_old, emig, m):
+    """The incremental exchange's row plan: immigrants take the emigrants' rows first, the
+    staying rows keep their place or move from the tail into a hole below the new count, and
+    every new row [0, n_new) holds exactly one staying row or one immigrant."""
+    from pydpm._ext import exchange as X
+    e = np.asarray(emig, np.int64)
+    imm, src, dst, newpos, n_new = X.placement(e, n_old, m)
+    assert n_new == n_old - len(e) + m
+    stay = np.setdiff1d(np.arange(n_old), e)
+    assert (newpos[e] == -1).all()
+    moved = dict(zip(src.tolist(), dst.tolist()))
+    for r in stay:
+        assert newpos[r] == moved.get(r, r)
+    rows = np.concatenate([newpos[stay], imm])
+    np.testing.assert_array_equal(np.sort(rows), np.arange(n_new))
+
+
+@pytest.mark.parametrize("periodic", [(False, False, False), (True, True, False)])
+def test_compiled_owner_and_ghost_selection_match_the_decomposition(periodic):
+    """The compiled passes of the incremental exchange (owner cell, face band, ghosts per
+    neighbour) select what Decomposition.owner and Decomposition.near select, on 4 ranks
+    cut 2 x 2 with periodic seams."""
+    from pydpm._ext import exchange as X
+    from pydpm.parallel.mpi import Decomposition
+    rng = np.random.default_rng(3)
+    lo, hi = np.zeros(3), np.array([2.0, 1.0, 1.0])
+    x = rng.uniform(lo, hi, (4000, 3))
+    D = Decomposition((2, 2, 1), [np.array([0.9]), np.array([0.45]), np.zeros(0)], lo, hi,
+                      periodic)
+    band = 0.07
+    per = np.asarray(periodic, np.int32)
+    cutv = np.concatenate(D.cuts)
+    coff = np.array([0, 1, 2, 2], np.int32)
+    owner = np.empty(len(x), np.int64)
+    X.classify(x, len(x), lo, hi, per, cutv, coff, np.array([2, 2, 1], np.int32), 0, owner)
+    np.testing.assert_array_equal(owner, D.owner(x))
+    for me in range(4):
+        mine = np.ascontiguousarray(x[owner == me])
+        cand = np.empty(len(mine), np.int32)
+        mc = X.near_faces(mine, len(mine), D.box_lo[me], D.box_hi[me],
+                          np.array([1, 1, 0], np.int32), band, cand)
+        nbr = np.array([r for r in range(4) if r != me], np.int32)
+        cnt = np.zeros(4, np.int64)
+        got = X.ghost_select(mine, cand, mc, nbr, D.box_lo, D.box_hi, per, hi - lo, band, 4,
+                             cnt)
+        c = 0
+        for r in range(4):
+            want = np.flatnonzero(D.near(r, mine, band)) if r != me else np.zeros(0, int)
+            np.testing.assert_array_equal(got[c:c + cnt[r]], want)
+            c += cnt[r]
+            if r != me:
+                assert len(want) > 0

@@ -1660,8 +1660,12 @@ cdef class Engine:
         cdef double m, f0, f1, f2, t0, t1, t2
         cdef int kk, role
         cdef double maxr = max_range(c)
+        # the serial loop's early-out rule (the same result either way): the cheap far test
+        # first only while at least 30 % of the candidates were beyond reach at the last step
+        cdef int early = self.far_fraction >= 0.3
+        cdef int nfar = 0
         for k in prange(P, nogil=True, schedule="static", num_threads=nth):
-            if pair_far(c, k, c.pi[k], c.pj[k], maxr):
+            if early and pair_far(c, k, c.pi[k], c.pj[k], maxr):
                 # beyond reach: zero row and history, as pair_one would leave them
                 for a in range(9):
                     pf[9 * k + a] = 0.0
@@ -1669,8 +1673,10 @@ cdef class Engine:
                     c.phist[k * c.hstride + a] = 0.0
                 if c.record:
                     c.pact[k] = 0
-            else:
-                pair_one(c, k, pf + 9 * k)
+                nfar += 1
+            elif not pair_one(c, k, pf + 9 * k):
+                nfar += 1
+        self.far_fraction = nfar / <double> P if P > 0 else 0.0
         for q in prange(Q, nogil=True, schedule="static", num_threads=nth):
             wall_one(c, q, qf + 9 * q)
         for q in range(Q):

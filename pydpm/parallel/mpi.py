@@ -207,6 +207,8 @@ class Parallel:
         _abort_on_uncaught_exception(comm)
         self.ghost_rows_sent = 0
         self.phase = {}                  # wall seconds per phase of the step (see _tick)
+        self.phase_cpu = {}              # CPU seconds per phase
+        self._cpu_mark = _time.process_time()
         self.full_exchanges = 0
         self.fast_exchanges = 0
         self.migrated = 0
@@ -389,9 +391,13 @@ class Parallel:
         self._fast_ok = True
 
     def _tick(self, name, t0):
-        """Add the time since t0 to phase `name`; returns now."""
+        """Add the wall time since t0 to phase `name` (and to phase_cpu the process CPU time
+        since the previous tick, wherever it was); returns now."""
         t = _time.perf_counter()
+        c = _time.process_time()
         self.phase[name] = self.phase.get(name, 0.0) + (t - t0)
+        self.phase_cpu[name] = self.phase_cpu.get(name, 0.0) + (c - self._cpu_mark)
+        self._cpu_mark = c
         return t
 
     def _row_views(self):
