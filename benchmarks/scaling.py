@@ -257,6 +257,24 @@ def main(argv=None):
                      f"and ghost refresh {r['refresh_seconds'] / r['steps'] * 1e3:.3f} ms; "
                      f"compute-only estimate c(N_r + N_g) = "
                      f"{c * (n_rank + r['ghosts_per_rank']) * 1e3:.2f} ms")
+        if "phases_max" in r:
+            ph, pc, st = r["phases_max"], r["phases_cpu_max"], r["steps"]
+            cc = ser["cpu_seconds"] / (ser["steps"] * ser["n"])
+            wait = sum(ph.get(k, 0.0) for k in ("refresh_sync", "block_start", "block_end",
+                                                 "x_migrate_comm", "x_ghost_comm"))
+            work = sum(pc.get(k, 0.0) for k in ("half_step", "finish_step", "x_rebuild",
+                                                 "x_classify_pack", "x_place",
+                                                 "x_ghost_select", "x_history"))
+            lines.append(
+                f"{r['scene']}: model check (per step): predicted c(N_r + N_g) = "
+                f"{c * (n_rank + r['ghosts_per_rank']) * 1e3:.2f} ms wall / "
+                f"{cc * (n_rank + r['ghosts_per_rank']) * 1e3:.2f} ms CPU (c from the serial "
+                f"run) + ghost traffic {120 * r['ghosts_per_rank'] / 1e6:.3f} MB; measured "
+                f"{r['seconds'] / st * 1e3:.2f} ms wall, of which {wait / st * 1e3:.2f} ms "
+                f"waiting in collectives; the ranks' own work (CPU, slowest rank) "
+                f"{work / st * 1e3:.2f} ms, exchange overhead without the local rebuild "
+                f"{sum(pc.get(k, 0.0) for k in ('x_classify_pack', 'x_place', 'x_ghost_select', 'x_history')) / max(r['fast_exchanges'], 1) * 1e3:.2f}"
+                f" ms CPU per exchange ({r['fast_exchanges']} exchanges)")
     d, phi, band = 1.0, 0.6, 1.1     # lengths in diameters: skin 0.1 d, monodisperse
     c = 0.3e-6
     for n_rank in (1e4, 1e5, 1e6):

@@ -82,6 +82,16 @@ def test_two_ranks_match_serial(scene, tmp_path):
                                atol=1e-9 * np.abs(a["wall_force"]).max())
 
 
+def test_step_flags_by_allreduce_match_serial(tmp_path):
+    """The many-ranks path (step flags by an all-reduce, the refresh carries ghosts only),
+    forced on two ranks: the same states as serial over 600 steps of the periodic bed."""
+    run(["periodic", 600, tmp_path / "s.npz"], 1)
+    run(["periodic", 600, tmp_path / "p.npz", "--flags-by-allreduce"], 2)
+    a, b = load(tmp_path / "s.npz"), load(tmp_path / "p.npz")
+    assert int(b["fast_exchanges"]) >= 1
+    assert_same_state(a, b, 1e-9)
+
+
 def test_mass_and_count_conserved_with_insertion_and_deletion(tmp_path):
     """Particles inserted at the top (the same particles and ids on every rank), deleted at the
     floor, migrating between the ranks as they fall: inserted - deleted = present, on one

@@ -380,18 +380,20 @@ def decode_keys(double[:, ::1] rows):
 
 def refresh_pack(double[:, ::1] x, double[:, ::1] v, double[:, ::1] w, double[:, ::1] vd,
                  double[:, ::1] wd, long long[::1] idx, long long[::1] counts, int me,
-                 double f0, double f1, double[::1] out):
-    """Per destination rank in order: the two step flags, then 15 numbers per ghost row
-    (position, velocity, angular velocity, the dashpots' vd, wd); no segment for `me`."""
+                 double f0, double f1, double[::1] out, int nf=2):
+    """Per destination rank in order: the two step flags (nf = 2; none if nf = 0), then 15
+    numbers per ghost row (position, velocity, angular velocity, the dashpots' vd, wd); no
+    segment for `me`."""
     cdef int K = counts.shape[0], r, a
     cdef Py_ssize_t c = 0, k = 0, t, i
     with nogil:
         for r in range(K):
             if r == me:
                 continue
-            out[c] = f0
-            out[c + 1] = f1
-            c += 2
+            if nf:
+                out[c] = f0
+                out[c + 1] = f1
+                c += 2
             for t in range(counts[r]):
                 i = idx[k]
                 k += 1
@@ -420,15 +422,16 @@ def refresh_flags(double[::1] buf, long long[::1] counts, int me, double[::1] fl
 
 def refresh_unpack(double[::1] buf, long long[::1] counts, int me, int n0,
                    double[:, ::1] x, double[:, ::1] v, double[:, ::1] w, double[:, ::1] vd,
-                   double[:, ::1] wd):
-    """Write the ghosts' 15 numbers into rows n0, n0 + 1, ... (segments in rank order)."""
+                   double[:, ::1] wd, int nf=2):
+    """Write the ghosts' 15 numbers into rows n0, n0 + 1, ... (segments in rank order, each
+    after nf flag slots)."""
     cdef int K = counts.shape[0], r, a
     cdef Py_ssize_t c = 0, i = n0, t
     with nogil:
         for r in range(K):
             if r == me:
                 continue
-            c += 2
+            c += nf
             for t in range(counts[r]):
                 for a in range(3):
                     x[i, a] = buf[c + a]

@@ -13,15 +13,24 @@ How it works (see ARCHITECTURE.md, "Parallel"):
   (``engine.nlocal`` marks the split); they get no wall contacts and pairs of two ghosts are
   dropped. A pair of particles owned by two ranks is computed on both, from identical inputs,
   so both ranks hold the same contact history for it.
-* **Every step.** ``engine.half_step()`` (kick, drift, walls move) on every rank; one small
-  all-reduce asks whether any rank needs a rebuild (or stopped with an error); if not, the
-  owners send the ghosts' new position, velocity, angular velocity and the dashpots' velocity
-  estimates (15 numbers per ghost), and ``engine.finish_step()`` computes forces and kicks.
-* **Rebuild.** When some particle anywhere moved more than skin/2 (the same Verlet rule as in
-  serial), all ranks: wrap periodic coordinates, send particles that left their cell to their
-  new owner (every buffer, the dashpot estimates, the wall-contact history and the history
-  of every pair the particle is in), drop and re-send all ghosts, and rebuild their candidate
-  lists; history moves to the new lists by the (id, id) keys, as in serial.
+* **Every step.** ``engine.half_step()`` (kick, drift, walls move) on every rank; then one
+  buffer-based Alltoallv carries, to every other rank, this rank's two step flags (needs a
+  rebuild, error) followed by the new position, velocity, angular velocity and dashpot
+  velocity estimates of the ghosts it owns there (15 numbers per ghost; packed and unpacked
+  in Cython, pydpm/_ext/exchange.pyx). If no rank raised a flag the ghosts' rows are written
+  and ``engine.finish_step()`` computes forces and kicks; otherwise all ranks rebuild first.
+  A block of steps ends with one reduction that sums the wall forces and spreads errors.
+* **Rebuild (incremental).** When some particle anywhere moved more than skin/2 (the same
+  Verlet rule as in serial): a compiled pass wraps periodic coordinates and finds the owned
+  particles that left the cell; only these migrate, in one message per rank holding their
+  packed rows (every buffer and the dashpot estimates), the history rows of their pairs (not
+  those the new owner holds already, i.e. pairs whose other particle is its own) and of their
+  wall contacts. Immigrants take the emigrants' rows. Ghosts are re-selected by a compiled
+  pass over the particles within ``band`` of a cut face only, and sent as packed rows. The
+  old pair list, renumbered to the new rows (by id for ghosts and migrants), plus the rows
+  that came with the immigrants, carries history onto the new lists by the engine's index
+  merge. After insertion, deletion or a reorder (``dirty``) the full re-distribution runs
+  instead (every particle re-routed, history by key).
 * **Output and restart.** Writers see a snapshot gathered on rank 0 (particles in id order,
   contacts once each) and only rank 0 writes; wall forces are summed over ranks; restart
   files are gathered and written by rank 0, and read by any number of ranks (every rank
@@ -177,6 +186,9 @@ def _dtype(arr):
     return MPI.DOUBLE if arr.dtype == np.float64 else MPI.INT64_T
 
 
+# up to this many ranks the step flags ride on the ghost refresh (one message to every other
+# rank); beyond, they take one all-reduce (log K latency) and the refresh carries ghosts only
+_FLAGS_IN_REFRESH_MAX_RANKS = 8
 _ERR_CODES = 16        # engine error codes are small integers (0 = none)
 
 # counters of boundaries that each rank accumulates for its own particles
@@ -624,8 +636,10 @@ class Parallel:
         """Message layout of the per-step ghost refresh: to every other rank the two step
         flags, then 15 numbers per ghost it holds of ours."""
         K, me = self.size, self.rank
-        sc = np.where(np.arange(K) == me, 0, 2 + 15 * self.send_counts).astype(np.int64)
-        rc = np.where(np.arange(K) == me, 0, 2 + 15 * self.recv_counts).astype(np.int64)
+        nf = 2 if K <= _FLAGS_IN_REFRESH_MAX_RANKS else 0
+        self._nf = nf
+        sc = np.where(np.arange(K) == me, 0, nf + 15 * self.send_counts).astype(np.int64)
+        rc = np.where(np.arange(K) == me, 0, nf + 15 * self.recv_counts).astype(np.int64)
         self._send_buf = np.empty(int(sc.sum()))
         self._recv_buf = np.empty(int(rc.sum()))
         self._refresh_layout = ((sc, np.concatenate([[0], np.cumsum(sc)[:-1]])),
@@ -778,17 +792,22 @@ class Parallel:
         n = self.sim.particles.n
         b = self.sim.particles.buffers
         vd, wd = e.predicted_velocities()
+        nf = self._nf
+        flags = np.array([float(far), float(error)])
+        if not nf:
+            # many ranks: the flags by one reduction (log K), not one message per rank
+            self.comm.Allreduce(flags.copy(), flags, op=self.MPI.MAX)
         X.refresh_pack(b["position"], b["velocity"], b["angular_velocity"], vd, wd,
                        self.send_idx, self.send_counts, self.rank, float(far), float(error),
-                       self._send_buf)
+                       self._send_buf, nf)
         (sc, sd), (rc, rd) = self._refresh_layout
         D = self.MPI.DOUBLE
         self.comm.Alltoallv([self._send_buf, (sc, sd), D], [self._recv_buf, (rc, rd), D])
-        flags = np.array([float(far), float(error)])
-        X.refresh_flags(self._recv_buf, self.recv_counts, self.rank, flags)
+        if nf:
+            X.refresh_flags(self._recv_buf, self.recv_counts, self.rank, flags)
         if not flags.any():
             X.refresh_unpack(self._recv_buf, self.recv_counts, self.rank, n, b["position"],
-                             b["velocity"], b["angular_velocity"], vd, wd)
+                             b["velocity"], b["angular_velocity"], vd, wd, nf)
             self.ghost_rows_sent += len(self.send_idx)
         self.refresh_seconds += self._tick("refresh_sync", t0) - t0
         return flags

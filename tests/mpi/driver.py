@@ -85,7 +85,12 @@ def main(argv=None):
     ap.add_argument("--restart-in")
     ap.add_argument("--restart-out")
     ap.add_argument("--serial", action="store_true", help="ignore mpirun (comm=False)")
+    ap.add_argument("--flags-by-allreduce", action="store_true",
+                    help="step flags by an all-reduce (the many-ranks path) on any rank count")
     a = ap.parse_args(argv)
+    if a.flags_by_allreduce:
+        import pydpm.parallel.mpi as M
+        M._FLAGS_IN_REFRESH_MAX_RANKS = 1
     comm = False if a.serial else None
     if a.restart_in:
         sim = io.load_restart(a.restart_in)
