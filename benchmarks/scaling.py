@@ -23,7 +23,9 @@ volume fraction phi and diameter d has side l = (N_r pi d^3 / (6 phi))^(1/3); it
 of width b = 2 r_max + skin holds N_g = N_r ((1 + 2b/l)^3 - 1) particles (slab cuts: only the
 faces that are cut). Per step it sends and receives N_g x 15 doubles (position, velocity,
 angular velocity and the two dashpot velocity estimates) = 120 N_g bytes, in one message
-per neighbour (26 in 3D), plus one 16-byte all-reduce. With a per-particle compute cost
+per neighbour (26 in 3D; up to 8 ranks the two step flags ride on it, beyond they take one
+16-byte all-reduce). Rebuild exchanges (every ~10 steps: migrants and re-sent ghosts as
+packed rows) are not in the model; the benchmark measures them per phase. With a per-particle compute cost
 c (s), latency L (s) and bandwidth B (bytes/s), the time per step is
 
     t = c (N_r + N_g) + 26 L + 120 N_g / B + L log2(K)
@@ -274,7 +276,10 @@ def main(argv=None):
                 f"waiting in collectives; the ranks' own work (CPU, slowest rank) "
                 f"{work / st * 1e3:.2f} ms, exchange overhead without the local rebuild "
                 f"{sum(pc.get(k, 0.0) for k in ('x_classify_pack', 'x_place', 'x_ghost_select', 'x_history')) / max(r['fast_exchanges'], 1) * 1e3:.2f}"
-                f" ms CPU per exchange ({r['fast_exchanges']} exchanges)")
+                f" ms CPU per exchange ({r['fast_exchanges']} exchanges); serial CPU per step "
+                f"/ the slowest rank's work = "
+                f"{ser['cpu_seconds'] / ser['steps'] / max(work / st, 1e-12):.2f}x (the "
+                f"speed-up if waiting cost nothing)")
     d, phi, band = 1.0, 0.6, 1.1     # lengths in diameters: skin 0.1 d, monodisperse
     c = 0.3e-6
     for n_rank in (1e4, 1e5, 1e6):
