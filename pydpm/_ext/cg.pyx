@@ -1615,15 +1615,7 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             r1 = min_image(xi[1] - xj[1], L1)
             r2 = min_image(xi[2] - xj[2], L2)
             rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
-            T[0] = pf[0] * r0
-            T[1] = pf[0] * r1
-            T[2] = pf[0] * r2
-            T[3] = pf[1] * r0
-            T[4] = pf[1] * r1
-            T[5] = pf[1] * r2
-            T[6] = pf[2] * r0
-            T[7] = pf[2] * r1
-            T[8] = pf[2] * r2
+            outer_fr(pf, r0, r1, r2, T)
             za = xi[dz]
             zb = za - rz
             line_item(1, &za, &zb, T, AC_CS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
@@ -1750,15 +1742,7 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             r1 = min_image(xi[1] - pf[4], L1)
             r2 = min_image(xi[2] - pf[5], L2)
             rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
-            T[0] = pf[0] * r0
-            T[1] = pf[0] * r1
-            T[2] = pf[0] * r2
-            T[3] = pf[1] * r0
-            T[4] = pf[1] * r1
-            T[5] = pf[1] * r2
-            T[6] = pf[2] * r0
-            T[7] = pf[2] * r1
-            T[8] = pf[2] * r2
+            outer_fr(pf, r0, r1, r2, T)
             za = xi[dz]
             zb = za - rz
             line_item(1, &za, &zb, T, AC_BS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
@@ -1966,6 +1950,20 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
                 acc_ += sat[9 * g + m]
                 out[g * NW + AC_CS + m] += norm * 2.0 * half * acc_
         free(sat)
+
+
+cdef inline void outer_fr(const double* f, double r0, double r1, double r2,
+                          double* T) noexcept nogil:
+    """T = f (x) r (row-major 3x3): the contact-stress tensor of force f over branch r."""
+    T[0] = f[0] * r0
+    T[1] = f[0] * r1
+    T[2] = f[0] * r2
+    T[3] = f[1] * r0
+    T[4] = f[1] * r1
+    T[5] = f[1] * r2
+    T[6] = f[2] * r0
+    T[7] = f[2] * r1
+    T[8] = f[2] * r2
 
 
 cdef class Accumulator:
