@@ -210,6 +210,21 @@ def placement(long long[::1] emig, int n_old, int m):
     return imm, msrc[:nm], mdst[:nm], newpos, n_new
 
 
+cdef inline int _pair_dest(const int[::1] pi, const int[::1] pj, const long long[::1] dest,
+                           const long long[::1] gowner, int k, int e) noexcept nogil:
+    """Destination rank of pair k's history sent with its end e (0: i, 1: j), or -1: the end
+    stays, the destination holds the other end as its own ghost's owner, or both ends go to
+    the same rank (sent once, with end 0)."""
+    cdef int d = <int> dest[pi[k] if e == 0 else pj[k]]
+    if d < 0:
+        return -1
+    if gowner[pj[k] if e == 0 else pi[k]] == d:
+        return -1
+    if e == 1 and dest[pi[k]] == d:
+        return -1
+    return d
+
+
 def route_pairs(int[::1] pi, int[::1] pj, long long[::1] pkey, double[:, ::1] phist, int P,
                 int hs, long long[::1] dest, long long[::1] gowner, int K):
     """History rows (key bits, history[hs]) of the pairs with an emigrant end (dest[end] >= 0),
@@ -224,15 +239,9 @@ def route_pairs(int[::1] pi, int[::1] pj, long long[::1] pkey, double[:, ::1] ph
     with nogil:
         for k in range(P):
             for e in range(2):
-                d = <int> dest[pi[k] if e == 0 else pj[k]]
-                if d < 0:
-                    continue
-                o = pj[k] if e == 0 else pi[k]
-                if gowner[o] == d:
-                    continue
-                if e == 1 and dest[pi[k]] == d:
-                    continue             # both ends go to d: sent once
-                cnt[d] += 1
+                d = _pair_dest(pi, pj, dest, gowner, k, e)
+                if d >= 0:
+                    cnt[d] += 1
         for r in range(K):
             st[r + 1] = st[r] + cnt[r]
     rows = np.empty((st[K], w), np.float64)
@@ -242,13 +251,8 @@ def route_pairs(int[::1] pi, int[::1] pj, long long[::1] pkey, double[:, ::1] ph
     with nogil:
         for k in range(P):
             for e in range(2):
-                d = <int> dest[pi[k] if e == 0 else pj[k]]
+                d = _pair_dest(pi, pj, dest, gowner, k, e)
                 if d < 0:
-                    continue
-                o = pj[k] if e == 0 else pi[k]
-                if gowner[o] == d:
-                    continue
-                if e == 1 and dest[pi[k]] == d:
                     continue
                 c = <int> f[d]
                 f[d] += 1
