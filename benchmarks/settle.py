@@ -9,6 +9,11 @@ of a two-particle collision (per-step overhead).
 
     python benchmarks/settle.py [--steps N] [--dense-steps N] [--quick] [--no-peers]
                                 [--convention verlet|predictor] [--scenes s1,d1]
+                                [--frictionless] [--friction-cost]
+
+--frictionless drops the tangential part (normal force only: no tangential history).
+--friction-cost times each scene with and without friction in the same invocation
+(alternating, best of three) and prints the ratio; the peers are not run.
 """
 import argparse
 import os
@@ -25,14 +30,17 @@ from pydpm import laws
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "out", "scenes")
 
 
-def build(arr, convention="verlet", detection=None, sort_every=1000):
+def build(arr, convention="verlet", detection=None, sort_every=1000, frictionless=False):
     """The peer scene in pydpm. Particles are sorted in space every 1000 steps, as LIGGGHTS
-    and LAMMPS do by default (atom_modify sort)."""
+    and LAMMPS do by default (atom_modify sort). frictionless: no tangential part."""
     species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
-                                  tangential=laws.SlidingFriction())
+                                  tangential=None if frictionless else laws.SlidingFriction())
     species.add("bead", density=arr["density"])
-    species["bead", "bead"] = {"stiffness": arr["kn"], "dissipation": arr["gn"], "mu": arr["mu"],
-                               "tangential_stiffness": arr["kt"], "tangential_dissipation": 0.0}
+    pair = {"stiffness": arr["kn"], "dissipation": arr["gn"]}
+    if not frictionless:
+        pair |= {"mu": arr["mu"], "tangential_stiffness": arr["kt"],
+                 "tangential_dissipation": 0.0}
+    species["bead", "bead"] = pair
     sim = pydpm.Simulation(species, gravity=arr["gravity"], dt=arr["dt"],
                            domain=(arr["box_lo"], arr["box_hi"]), skin=arr["skin"],
                            detection=detection, max_overlap=0.9, sort_every=sort_every)
@@ -44,8 +52,8 @@ def build(arr, convention="verlet", detection=None, sort_every=1000):
     return sim
 
 
-def time_pydpm(arr, steps, convention, ke_at=None):
-    sim = build(arr, convention)
+def time_pydpm(arr, steps, convention, ke_at=None, frictionless=False):
+    sim = build(arr, convention, frictionless=frictionless)
     sim.run(steps=1, progress=False)            # set-up, first rebuild
     ke = None
     t0 = time.perf_counter()
@@ -75,6 +83,25 @@ def two_particle_rate(steps=200_000):
     return steps / (time.perf_counter() - t0)
 
 
+def friction_cost(name, arr, steps, convention, repeats=3):
+    """Best-of-`repeats` time of the scene with and without friction, alternating runs."""
+    best = {False: float("inf"), True: float("inf")}
+    info = {}
+    for _ in range(repeats):
+        for fl in (True, False):
+            r = time_pydpm(arr, steps, convention, frictionless=fl)
+            best[fl] = min(best[fl], r["seconds"])
+            info[fl] = r
+    for fl in (False, True):
+        r = info[fl]
+        print(f"{name} {'frictionless' if fl else 'with friction'}: N={arr['n']} steps={steps} "
+              f"best {best[fl] / ((steps - 1) * arr['n']) * 1e6:.3f} us/particle/step "
+              f"({best[fl]:.2f} s, {r['rebuilds']} rebuilds, {r['pairs']} candidate pairs, "
+              f"KE end {r['ke_end']:.4e} J)", flush=True)
+    print(f"{name}: time frictionless / with friction = {best[True] / best[False]:.3f}")
+    return best
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=10_000, help="S1 steps (peers: 10000)")
@@ -84,6 +111,9 @@ def main(argv=None):
     ap.add_argument("--convention", default="verlet", choices=["verlet", "predictor"],
                     help="dashpot velocity: half-step (peers' convention) or predictor")
     ap.add_argument("--scenes", default="s1,d1")
+    ap.add_argument("--frictionless", action="store_true", help="drop the tangential part")
+    ap.add_argument("--friction-cost", action="store_true",
+                    help="time with and without friction in this invocation (ratio)")
     a = ap.parse_args(argv)
     if a.quick:
         a.steps, a.dense_steps = 300, 200
@@ -96,13 +126,16 @@ def main(argv=None):
             else _peers.make_scene(name)
         arr = _scenes.scene_to_pydpm_arrays(_peers.load_scene(d))
         ke_at = 3000 if (name == "s1" and steps >= 3000) else None
-        r = time_pydpm(arr, steps, a.convention, ke_at)
+        if a.friction_cost:
+            friction_cost(name, arr, steps, a.convention)
+            continue
+        r = time_pydpm(arr, steps, a.convention, ke_at, a.frictionless)
         line = (f"{name}: N={arr['n']} steps={steps} pydpm {r['us']:.3f} us/particle/step "
                 f"({r['seconds']:.2f} s, {r['rebuilds']} rebuilds, {r['pairs']} candidate pairs)")
         if ke_at:
             line += f"  KE(3000 steps) = {r['ke']:.6e} J"
         peer = None
-        if not a.no_peers and _peers.have_liggghts():
+        if not a.no_peers and not a.frictionless and _peers.have_liggghts():
             peer = _peers.run_liggghts(d, steps)
             ratio = r["seconds"] / peer["seconds"]
             line += (f"\n    LIGGGHTS {peer['us_per_particle_step']:.3f} us/particle/step "

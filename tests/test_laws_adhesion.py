@@ -27,6 +27,20 @@ def driven(sp, gap0, u, steps, dt=1e-6):
     return np.array(d), np.array(f), sim
 
 
+def spring_samples(d, s, fpoint, phi):
+    """Normal force of a driven pair at overlaps d (travel s per step, constant speed):
+    the point value fpoint(d) where the step window lies inside the contact (d > s); at the
+    first and last contact samples (0 < d <= s) the mean over the window, which runs from the
+    contact edge to the overlap d + s/2 (laws.pxd normal_force): phi(d + s/2)/s."""
+    dp = np.maximum(d, 0.0)
+    return np.where(d > s, fpoint(dp), np.where(d > 0, phi(dp + 0.5 * s) / s, 0.0))
+
+
+def linear_samples(d, s, k=None):
+    k = K if k is None else k
+    return spring_samples(d, s, lambda x: k * x, lambda x: 0.5 * k * x * x)
+
+
 def species(**pair):
     sp = pydpm.SpeciesMatrix(normal=pair.pop("normal", laws.LinearViscoelastic()),
                              adhesion=pair.pop("adhesion", None))
@@ -44,7 +58,7 @@ def test_reversible_adhesion_curve_and_range():
     # the interaction range reaches the detection: particles get R + range
     d, f, sim = driven(sp, -1e-6, 0.5, 100)
     assert sim.particles.interaction_radius[0] == pytest.approx(R + RA)
-    expect = np.where(d > 0, K * d, 0.0) + laws.ReversibleAdhesion.force(d, F0, RA)
+    expect = linear_samples(d, 0.5e-6) + laws.ReversibleAdhesion.force(d, F0, RA)
     assert np.allclose(f, expect, rtol=1e-9, atol=1e-12)
     assert f.min() == pytest.approx(-F0, rel=1e-6)
     assert np.all(f[d < -RA] == 0.0) and np.any(d < -RA)
@@ -61,7 +75,8 @@ def test_irreversible_adhesion_forms_on_contact_and_breaks_out_of_range():
     # approach from outside: no force until contact
     d, f, sim = driven(sp, 1.5 * RA, -0.5, 70)
     assert np.all(f[d <= 0] == 0.0)
-    assert np.any(d > 0) and np.all(f[d > 0] == pytest.approx(K * d[d > 0] - F0))
+    assert np.any(d > 0.5e-6)
+    assert np.allclose(f[d > 0], linear_samples(d, 0.5e-6)[d > 0] - F0, rtol=1e-9)
     # then pull apart: the tail acts until the range, then the bond is gone
     sim.particles.velocity[1] = (0.5, 0, 0)
     dd, ff = [], []
@@ -95,7 +110,8 @@ def test_jkr_pull_off_force():
     # drive from 4 dc down to separation, 400 samples
     u = 4 * dc / 400 / 1e-7
     d, f, _ = driven(sp, -4 * dc, u, 420, dt=1e-7)
-    hertz = np.where(d > 0, 4 / 3 * Eeff * np.sqrt(REFF) * np.maximum(d, 0) ** 1.5, 0.0)
+    kh = 4 / 3 * Eeff * np.sqrt(REFF)
+    hertz = spring_samples(d, u * 1e-7, lambda x: kh * x**1.5, lambda x: 0.4 * kh * x**2.5)
     expect = hertz + laws.JKRAdhesion.force(d, w, Eeff, REFF)
     assert np.allclose(f, expect, rtol=1e-9, atol=1e-15)
     assert -f.min() == pytest.approx(fpull, rel=1e-3)
@@ -112,7 +128,7 @@ def test_liquid_bridge_rupture_distance_and_curve():
     d, f, sim = driven(sp, 0.5 * sc, -2.0, 40)
     assert np.all(f[d <= 0] == 0.0) and np.any(d > 0)
     f0 = 4 * math.pi * REFF * gam * math.cos(th)
-    assert np.allclose(f[d > 0], K * d[d > 0] - f0, rtol=1e-9)
+    assert np.allclose(f[d > 0], linear_samples(d, 2e-6)[d > 0] - f0, rtol=1e-9)
     # pull apart: Willett's curve, rupture at s_c (within one step of travel)
     u, dt = 0.5, 1e-6
     sim.particles.velocity[1] = (u, 0, 0)

@@ -3,6 +3,7 @@
 Every impact starts (2 + 0.37) steps of travel from contact so that contact start and end do
 not align with step boundaries; durations come from interpolated overlap zero crossings.
 """
+import functools
 import math
 
 import numpy as np
@@ -166,3 +167,50 @@ def test_sintering_arrhenius_temperature():
     r1 = laws.LudingSintering.frenkel_rate(1.0, 1.0, 5000.0, 1000.0)
     r2 = laws.LudingSintering.frenkel_rate(1.0, 1.0, 5000.0, 1250.0)
     assert r2 / r1 == pytest.approx(math.exp(5000.0 * (1 / 1000 - 1 / 1250)), rel=1e-12)
+
+
+@functools.lru_cache(maxsize=1)
+def _restitution_cases():
+    reff, meff = reduced(R0, RHO, True)
+    Eeff = laws.effective_modulus(7e10, 0.3)
+    out = {}
+    for e in (0.5, 0.9):
+        out[f"linear e={e}"] = (laws.LinearViscoelastic(), laws.LinearViscoelastic.from_collision(
+            tc=1e-4, e=e, mass=2 * meff), e, 1e-4)
+    for floor in (0.0, 1.0):
+        th = H.impact(Eeff, reff, meff, 1.0, H.damping(0.5, bool(floor)), bool(floor))
+        pair = {"effective_modulus": Eeff, "restitution": 0.5, "floor": floor}
+        out[f"hertz floor={floor}"] = (H(), pair, th["restitution"], th["collision_time"])
+    lu = {"loading_stiffness": 1e4, "unloading_stiffness_max": 4e4,
+          "penetration_depth_max": 0.1, "constant_unloading": 1.0}
+    th = LU.impact(lu, reff, meff, 1.0)
+    out["luding"] = (LU(), lu, th["restitution"], th["force_time"])     # Luding's t_c
+    return out
+
+
+def _worst_restitution_error(name, predict, n=50):
+    # worst over start phases and dt stretches (t_c/dt not an integer, so that the errors at
+    # the start and the end of the contact do not cancel by accident)
+    part, pair, e, tc = _restitution_cases()[name]
+    worst = 0.0
+    for off, stretch in ((0.1, 1.0), (0.72, 1.043), (0.34, 1.071),
+                         (0.95, 1.097)):
+        r = impact(part, pair, 1.0, R0, RHO, wall=True, dt=tc / (n * stretch), offset=off,
+                   predict=predict)
+        worst = max(worst, abs(r["restitution"] / e - 1))
+    return worst
+
+
+@pytest.mark.parametrize("name", ["linear e=0.5", "linear e=0.9", "hertz floor=0.0",
+                                  "hertz floor=1.0", "luding"])
+def test_restitution_error_below_1e3_at_tc_over_50(name):
+    # issue 4 target: |de/e| < 1e-3 at t_c/50 with the default dashpot predictor (we get
+    # 1e-5 .. 7e-4, benchmarks/accuracy.py)
+    assert _worst_restitution_error(name, True) < 1e-3
+
+
+def test_point_forces_miss_the_target_that_edge_resolution_meets():
+    # the same runs with plain velocity Verlet (half-step dashpot velocity, point forces at
+    # the contact start and end) are off by several 1e-3: the test above can fail
+    assert _worst_restitution_error("linear e=0.5", False) > 5e-3
+    assert _worst_restitution_error("hertz floor=0.0", False) > 2e-3

@@ -66,14 +66,16 @@ def test_restitution_independent_of_impact_speed():
 
 def test_plain_verlet_convention_is_first_order_predictor_second_order():
     """The half-step dashpot velocity (MercuryDPM/LAMMPS convention) makes the restitution
-    error first order in dt; the predictor makes it second order."""
+    error first order in dt; the predictor (with the stiffness-corrected dashpot velocity and
+    the edge-resolved contact start and end) makes it at least second order (we get ~8 per
+    halving, 9e-6 at t_c/50)."""
     err = {}
     for pred in (False, True):
         err[pred] = [abs(collide(two_particles(nper=n, predict=pred), 0.1)[0] - 0.8)
                      for n in (50, 100)]
     assert err[False][0] / err[False][1] == pytest.approx(2.0, rel=0.25)
-    assert err[True][0] / err[True][1] == pytest.approx(4.0, rel=0.25)
-    assert err[True][0] < err[False][0] / 2
+    assert err[True][0] / err[True][1] > 3.5
+    assert err[True][0] < 1e-4 < err[False][0] / 10
 
 
 def test_elastic_collision_conserves_energy():

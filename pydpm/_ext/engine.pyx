@@ -18,7 +18,8 @@ from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
                               L_ADHESION, NLAW, NPARAM, P_RANGE, H_TAN, H_ROLL, H_TOR,
-                              H_PLASTIC, H_BOND, H_SIZE, NLAY, NREC, R_FN, R_FT, R_EEL)
+                              H_PLASTIC, H_BOND, H_SIZE, NLAY, LAY_PRED, NREC, R_FN, R_FT,
+                              R_EEL)
 from pydpm._ext.wallgeom cimport (wall_distance, wall_candidates, wall_contact, WALL_MESH,
                                   WALL_UNION)
 
@@ -1481,6 +1482,7 @@ cdef class Engine:
         c.hs = self.hsize
         for a in range(NLAY):
             c.lay[a] = self.lay[a]
+        c.lay[LAY_PRED] = 1 if pred else 0  # laws (issue 4): edge-resolved normal impulse, laws.pxd normal_force
         for a in range(3):
             c.L[a] = self.L[a]
         c.anyper = self.per[0] or self.per[1] or self.per[2]
@@ -1718,6 +1720,7 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     cdef double* r = c.r
     cdef double* hist
     cdef const double* prm
+    cdef const int* lw
     cdef double* rec = NULL
     cdef double dist2, dist, delta, rsum, reach, ai, aj, reff, meff, imi, imj, fn, m, rmin
     cdef int ig
@@ -1761,22 +1764,32 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     nrm[2] = d[2] * m
     ai = r[i] - 0.5 * delta
     aj = r[j] - 0.5 * delta
-    # contact-point velocities: v_i + w_i x (-ai n) - (v_j + w_j x (aj n))
-    cross3(&w[3 * i], nrm, tmp)
-    cross3(&w[3 * j], nrm, tmp2)
-    for a in range(3):
-        vrel[a] = v[3 * i + a] - v[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
-        wrel[a] = w[3 * i + a] - w[3 * j + a]
-    if c.pred:
-        cross3(&c.wd[3 * i], nrm, tmp)
-        cross3(&c.wd[3 * j], nrm, tmp2)
+    lw = c.law + (si * c.S + sj) * NLAW
+    if lw[L_TANGENTIAL] == 0 and lw[L_ROLLING] == 0 and lw[L_TORSION] == 0:
+        # normal force only: it needs the normal relative velocity, which is the centres'
+        # (w x n is normal to n), so the spins are not read
         for a in range(3):
-            vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
-            wreld[a] = c.wd[3 * i + a] - c.wd[3 * j + a]
+            vrel[a] = v[3 * i + a] - v[3 * j + a]
+            wrel[a] = 0.0
+            vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a]
+            wreld[a] = 0.0
     else:
+        # contact-point velocities: v_i + w_i x (-ai n) - (v_j + w_j x (aj n))
+        cross3(&w[3 * i], nrm, tmp)
+        cross3(&w[3 * j], nrm, tmp2)
         for a in range(3):
-            vreld[a] = vrel[a]
-            wreld[a] = wrel[a]
+            vrel[a] = v[3 * i + a] - v[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
+            wrel[a] = w[3 * i + a] - w[3 * j + a]
+        if c.pred:
+            cross3(&c.wd[3 * i], nrm, tmp)
+            cross3(&c.wd[3 * j], nrm, tmp2)
+            for a in range(3):
+                vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
+                wreld[a] = c.wd[3 * i + a] - c.wd[3 * j + a]
+        else:
+            for a in range(3):
+                vreld[a] = vrel[a]
+                wreld[a] = wrel[a]
     if c.le_on and c.anyper:
         ig = c.img[3 * k + c.le_g]
         if ig != 0:
@@ -1789,7 +1802,7 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
     if c.record:
         rec = c.prec + k * NREC
-    fn = contact_force(c.law + (si * c.S + sj) * NLAW, prm, hist, c.lay, nrm, delta, vrel,
+    fn = contact_force(lw, prm, hist, c.lay, nrm, delta, vrel,
                        wrel, vreld, wreld, reff, meff, c.dt, ft, trt, rec)
     cross3(nrm, ft, tmp)
     for a in range(3):

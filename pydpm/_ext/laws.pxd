@@ -91,7 +91,8 @@ cdef enum:
     H_PLASTIC = 3       # plastic state, 2 doubles: delta_max, sintered plastic overlap
     H_BOND = 4          # bond / aux state, 2 doubles
     H_SIZE = 5          # number of columns in all
-    NLAY = 6
+    LAY_PRED = 6        # not a column: 1 when the step uses the dashpot predictor (Ctx copy only)
+    NLAY = 7
 
 # ---- record slots (what a writer asks for on the last step of a block) ---------------------
 cdef enum:
@@ -121,42 +122,50 @@ cdef inline void rotate_spring(double* s, const double* n) noexcept nogil:
 
 
 # ---- normal parts ------------------------------------------------------------------------------
-cdef inline double normal_linear(const double* P, double delta, double ddelta,
+# Each normal part evaluates, at the current overlap delta, its elastic force fe (on the branch
+# the history selects), its dashpot coefficient eta (the dashpot force is eta d(delta)/dt) and
+# its elastic stiffness dfe/d(delta) (returned). `normal_force` combines them.
+cdef inline double normal_linear(const double* P, double delta, double* fe, double* eta,
                                  double* eel) noexcept nogil:
-    cdef double f = P[P_KN] * delta + P[P_GN] * ddelta
-    if P[P_FLOOR] != 0.0 and f < 0.0:
-        f = 0.0
+    fe[0] = P[P_KN] * delta
+    eta[0] = P[P_GN]
     if eel != NULL:
         eel[0] += 0.5 * P[P_KN] * delta * delta
-    return f
+    return P[P_KN]
 
 
-cdef inline double normal_hertz(const double* P, double delta, double ddelta, double reff,
-                                double meff, double* eel) noexcept nogil:
+cdef inline double normal_hertz(const double* P, double delta, double reff, double meff,
+                                double* fe, double* eta, double* eel) noexcept nogil:
     # k_h = 4/3 E* sqrt(R* delta); F = k_h delta + g' sqrt(m* k_h) d(delta)/dt
     cdef double kh = (4.0 / 3.0) * P[P_EEFF] * sqrt(reff * delta)
-    cdef double f = kh * delta + P[P_HDAMP] * sqrt(meff * kh) * ddelta
-    if P[P_FLOOR] != 0.0 and f < 0.0:
-        f = 0.0
+    fe[0] = kh * delta
+    eta[0] = P[P_HDAMP] * sqrt(meff * kh)
     if eel != NULL:
         eel[0] += 0.4 * kh * delta * delta
-    return f
+    return 1.5 * kh
 
 
 cdef inline double normal_luding(const double* P, double* hist, const int* lay, double delta,
-                                 double ddelta, double reff, double dt, int sinter,
-                                 double* eel) noexcept nogil:
+                                 double reff, double dt, int sinter, double peak, double* fe,
+                                 double* eta, double* dz, double* eel) noexcept nogil:
     # Luding (2008): loading k1 delta, unloading k2 (delta - delta0), bounded below by -kc delta;
     # delta_max (history) capped at delta* = k2max/(k2max - k1) phi_f 2R*; k2 constant or
     # k1 + (k2max - k1) delta_max/delta*; delta0 = (1 - k1/k2) delta_max. Sintering adds a
     # plastic overlap that grows at a rate P_SRATE up to P_SMAX 2R*; delta0 is the larger one.
+    # dz: where the elastic force ends in a kink at zero (delta0 on the unloading branch
+    # without cohesion; the force is 0 below it), else 0. peak: the largest overlap of the
+    # smooth path within this step's window when it turns there (>= delta), else 0.
     cdef double k1 = P[P_K1], k2max = P[P_K2], kc = P[P_KC]
     cdef double* h = hist + lay[H_PLASTIC]
-    cdef double dstar, dmax, k2, d0, f, ds
+    cdef double dstar, dmax, k2, d0, f, ds, stiff, delta_top
     dstar = k2max / (k2max - k1) * P[P_PHIF] * 2.0 * reff if k2max > k1 else 1e300
     dmax = h[0]
-    if delta > dmax:
-        dmax = delta if delta < dstar else dstar
+    if peak > delta:
+        delta_top = peak
+    else:
+        delta_top = delta
+    if delta_top > dmax:
+        dmax = delta_top if delta_top < dstar else dstar
         if dt > 0.0:
             h[0] = dmax
     if P[P_K2CONST] != 0.0:
@@ -174,31 +183,148 @@ cdef inline double normal_luding(const double* P, double* hist, const int* lay, 
         if ds > d0:
             d0 = ds
     f = k2 * (delta - d0)
+    stiff = k2
     if f > k1 * delta and delta < dstar:
         f = k1 * delta
+        stiff = k1
         if eel != NULL:
             eel[0] += 0.5 * k1 * delta * delta
     elif f < -kc * delta:
         f = -kc * delta
+        stiff = -kc
     elif delta > d0:
+        if delta >= dmax and delta < dstar:
+            stiff = k1      # loading: the two branches meet here (to rounding)
+        elif kc == 0.0:
+            dz[0] = d0
         if eel != NULL:
             eel[0] += 0.5 * k2 * (delta - d0) * (delta - d0)
-    return f + P[P_GN] * ddelta
+    fe[0] = f
+    eta[0] = P[P_GN]
+    return stiff
+
+
+cdef inline double _edge_power(double s, int hz, int dashpot) noexcept nogil:
+    # s^(p+1) for the elastic force ~ delta^p, s^(q+1) for the dashpot coefficient ~ delta^q;
+    # p, q = 3/2, 1/4 (Hertz) or 1, 0 (linear branches)
+    if s <= 0.0:
+        return 0.0
+    if hz:
+        return s * sqrt(sqrt(s)) if dashpot else s * s * sqrt(s)
+    return s if dashpot else s * s
+
+
+cdef inline double normal_edge_force(double fe, double eta, double delta, double lo,
+                                     double hi, double rate_in, double rate_out, double dt,
+                                     int hz) noexcept nogil:
+    """Mean normal force over the step window [t - dt/2, t + dt/2] of a sample whose window
+    meets the start or the end of the contact.
+
+    The overlap runs linearly from `lo` (at t - dt/2, or 0 at the onset) to delta (at t) with
+    rate `rate_in`, then to `hi` (at t + dt/2, or 0 at the separation) with rate `rate_out`.
+    The elastic force is extrapolated from the sample as fe (x/delta)^p and the dashpot
+    coefficient as eta (x/delta)^q: the elastic impulse of a segment is the change of the
+    potential over the rate, the dashpot impulse the change of the dissipation potential
+    (exact, whatever the speed). A window that starts (ends) out of contact takes the part of the
+    previous (next) window that lies in contact, whose own sample sees no overlap.
+    """
+    cdef double ael = 0.4 if hz else 0.5, ad = 0.8 if hz else 1.0
+    cdef double h = 0.5 * dt, j1, j2, jd, sl = lo / delta, sh = hi / delta
+    if h * fabs(rate_in) > 1e-6 * delta:
+        j1 = ael * fe * delta * (1.0 - _edge_power(sl, hz, 0)) / rate_in
+    else:
+        j1 = fe * h
+    if h * fabs(rate_out) > 1e-6 * delta:
+        j2 = ael * fe * delta * (_edge_power(sh, hz, 0) - 1.0) / rate_out
+    else:
+        j2 = fe * h
+    jd = ad * eta * delta * (_edge_power(sh, hz, 1) - _edge_power(sl, hz, 1))
+    return (j1 + j2 + jd) / dt
+
+
+cdef inline double overlap_peak(double delta, double rate_h, double rate_d,
+                                double dt) noexcept nogil:
+    # The overlap turns from growing (rate_h > 0 over the last step) to shrinking (predicted
+    # rate 2 rate_d - rate_h < 0 over the next) within this step: the parabola through the
+    # rates peaks at delta + rate_d^2 / (2 |acceleration|). The sampled maximum misses that
+    # O(dt^2) bit, which shifts Luding's plastic overlap delta0 by a phase-dependent amount.
+    cdef double rn = 2.0 * rate_d - rate_h
+    if rate_h > 0.0 and rn < 0.0:
+        return delta + 0.5 * rate_d * rate_d * dt / (rate_h - rn)
+    return 0.0
 
 
 cdef inline double normal_force(const int* law, const double* P, double* hist, const int* lay,
-                                double delta, double ddelta, double reff, double meff,
-                                double dt, double* eel) noexcept nogil:
-    cdef int kind = law[L_NORMAL]
+                                double delta, double rate_h, double rate_d, double reff,
+                                double meff, double dt, double* eel) noexcept nogil:
+    """Normal force (+ repulsive) at overlap delta > 0.
+
+    rate_h: d(delta)/dt over the last step (from the half-step velocities, exact for the
+    drift); rate_d: its estimate at the force time (the dashpot velocity). In a stepping pass
+    with the dashpot predictor (dt > 0, lay[LAY_PRED] == 1):
+      * the predicted velocity v + dt F/m misses the change of this contact's own force over
+        the step; it is corrected by the contact's stiffness: rate_d -= dt^2/2 k rate_h / m*
+        (second order for the dashpot: restitution error ~1e-4 at t_c/50 instead of 1e-3);
+      * a sample whose step window meets the contact start or end (the previous overlap
+        delta - dt rate_h, or the predicted next one, is not positive) gets the mean force over
+        its window (`normal_edge_force`) instead of its point value: the dashpot force jumps
+        at contact and the Hertz dashpot ~ delta^(1/4) is singular there, so point values give
+        an O(dt) error that depends on where the contact edges fall within a step.
+    Samples whose window lies inside the contact are unchanged apart from the dashpot
+    velocity. Otherwise (plain velocity Verlet, or a non-stepping pass) rate_d is used as is.
+    """
+    cdef int kind = law[L_NORMAL], hz = 0
+    cdef double fe = 0.0, eta = 0.0, dz = 0.0, peak = 0.0, stiff, f, r, rn, dprev, dnext, lo
+    cdef double hi, x
+    cdef int resolve = dt > 0.0 and lay[LAY_PRED] == 1
     if kind == NORMAL_LINEAR:
-        return normal_linear(P, delta, ddelta, eel)
-    if kind == NORMAL_HERTZ:
-        return normal_hertz(P, delta, ddelta, reff, meff, eel)
-    if kind == NORMAL_LUDING:
-        return normal_luding(P, hist, lay, delta, ddelta, reff, dt, 0, eel)
-    if kind == NORMAL_SINTER:
-        return normal_luding(P, hist, lay, delta, ddelta, reff, dt, 1, eel)
-    return 0.0
+        stiff = normal_linear(P, delta, &fe, &eta, eel)
+    elif kind == NORMAL_HERTZ:
+        stiff = normal_hertz(P, delta, reff, meff, &fe, &eta, eel)
+        hz = 1
+    elif kind == NORMAL_LUDING:
+        if resolve:
+            peak = overlap_peak(delta, rate_h, rate_d, dt)
+        stiff = normal_luding(P, hist, lay, delta, reff, dt, 0, peak, &fe, &eta, &dz, eel)
+    elif kind == NORMAL_SINTER:
+        if resolve:
+            peak = overlap_peak(delta, rate_h, rate_d, dt)
+        stiff = normal_luding(P, hist, lay, delta, reff, dt, 1, peak, &fe, &eta, &dz, eel)
+    else:
+        return 0.0
+    if resolve:
+        r = rate_d - 0.5 * dt * dt * stiff * rate_h / meff
+        rn = 2.0 * r - rate_h
+        dprev = delta - dt * rate_h
+        dnext = delta + dt * rn
+        if dz == 0.0:
+            if dprev > 0.0 and dnext > 0.0:
+                f = fe + eta * r
+            else:
+                lo = 0.0 if dprev <= 0.0 else delta - 0.5 * dt * rate_h
+                hi = 0.0 if dnext <= 0.0 else delta + 0.5 * dt * rn
+                f = normal_edge_force(fe, eta, delta, lo, hi, rate_h, rn, dt, hz)
+        else:
+            # Luding unloading without cohesion: the elastic force k2 (delta - dz) ends at
+            # dz > 0, the dashpot at delta = 0; each edge is resolved on its own
+            x = delta - dz
+            if x - dt * rate_h > 0.0 and x + dt * rn > 0.0:
+                f = fe
+            else:
+                lo = 0.0 if x - dt * rate_h <= 0.0 else x - 0.5 * dt * rate_h
+                hi = 0.0 if x + dt * rn <= 0.0 else x + 0.5 * dt * rn
+                f = normal_edge_force(fe, 0.0, x, lo, hi, rate_h, rn, dt, 0)
+            if dprev > 0.0 and dnext > 0.0:
+                f += eta * r
+            elif eta != 0.0:
+                lo = 0.0 if dprev <= 0.0 else delta - 0.5 * dt * rate_h
+                hi = 0.0 if dnext <= 0.0 else delta + 0.5 * dt * rn
+                f += normal_edge_force(0.0, eta, delta, lo, hi, rate_h, rn, dt, 0)
+    else:
+        f = fe + eta * rate_d
+    if P[P_FLOOR] != 0.0 and f < 0.0:
+        f = 0.0
+    return f
 
 
 # ---- a history spring with a dashpot and a Coulomb limit (sliding and rolling) -----------
@@ -421,7 +547,7 @@ cdef inline double contact_force(const int* law, const double* P, double* hist, 
             rec[R_TOVL] = 0.0
             rec[R_EEL] = eel_sum
         return fn_adh
-    fn = normal_force(law, P, hist, lay, delta, -vnd, reff, meff, dt, eel)
+    fn = normal_force(law, P, hist, lay, delta, -vn, -vnd, reff, meff, dt, eel)
     if kind == TANG_SLIDING:
         vt[0] = vrel[0] - vn * n[0]
         vt[1] = vrel[1] - vn * n[1]
