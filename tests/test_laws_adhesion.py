@@ -28,12 +28,18 @@ def driven(sp, gap0, u, steps, dt=1e-6):
 
 
 def spring_samples(d, s, fpoint, phi):
-    """Normal force of a driven pair at overlaps d (travel s per step, constant speed):
-    the point value fpoint(d) where the step window lies inside the contact (d > s); at the
-    first and last contact samples (0 < d <= s) the mean over the window, which runs from the
-    contact edge to the overlap d + s/2 (laws.pxd normal_force): phi(d + s/2)/s."""
+    """Normal force of a driven pair at overlaps d (travel s per step, constant speed, one
+    direction): the point value fpoint(d) where the step window lies inside the contact; a
+    sample whose window meets the contact edge takes the mean force over its window,
+    phi(d + s/2)/s (laws.pxd normal_force). Approaching, that is the first sample in contact
+    (0 < d <= s; it reaches back to the contact start); separating, the samples with
+    -s/2 < d <= s/2 (the last ones in contact and the first one out, whose window starts
+    in contact)."""
     dp = np.maximum(d, 0.0)
-    return np.where(d > s, fpoint(dp), np.where(d > 0, phi(dp + 0.5 * s) / s, 0.0))
+    edge = phi(np.maximum(d + 0.5 * s, 0.0)) / s
+    if d[-1] > d[0]:
+        return np.where(d > s, fpoint(dp), np.where(d > 0, edge, 0.0))
+    return np.where(d > 0.5 * s, fpoint(dp), np.where(d > -0.5 * s, edge, 0.0))
 
 
 def linear_samples(d, s, k=None):
@@ -60,7 +66,10 @@ def test_reversible_adhesion_curve_and_range():
     assert sim.particles.interaction_radius[0] == pytest.approx(R + RA)
     expect = linear_samples(d, 0.5e-6) + laws.ReversibleAdhesion.force(d, F0, RA)
     assert np.allclose(f, expect, rtol=1e-9, atol=1e-12)
-    assert f.min() == pytest.approx(-F0, rel=1e-6)
+    # pull-off force: the adhesive part (the elastic share of the samples at the contact
+    # edge taken off; the sample at d = 0 takes the elastic force of its window)
+    assert (f - linear_samples(d, 0.5e-6)).min() == pytest.approx(-F0, rel=1e-6)
+    assert f.min() < -0.97 * F0
     assert np.all(f[d < -RA] == 0.0) and np.any(d < -RA)
     # also acts on approach (reversible)
     d2, f2, _ = driven(sp, 1.5 * RA, -0.5, 60)
@@ -140,7 +149,9 @@ def test_liquid_bridge_rupture_distance_and_curve():
         ff.append(-sim.particles.force[0, 0])
     s, ff = -np.array(dd), np.array(ff)
     br = (s > 0) & (s < sc)
-    expect = laws.LiquidBridgeWillett.force(s[br], vol, gam, th, REFF)
+    # (+ the elastic share of the first sample out of contact, whose window starts in it)
+    expect = (laws.LiquidBridgeWillett.force(s[br], vol, gam, th, REFF)
+              + linear_samples(-s, u * dt)[br])
     assert np.allclose(ff[br], expect, rtol=1e-9)
     s_last = s[ff < 0].max()
     assert s_last < sc <= s_last + u * dt * 1.0001

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from test_laws_util import hertz_pair, impact, reduced
 
+import pydpm
 from pydpm import laws
 
 H = laws.HertzianViscoelastic
@@ -214,3 +215,73 @@ def test_point_forces_miss_the_target_that_edge_resolution_meets():
     # the contact start and end) are off by several 1e-3: the test above can fail
     assert _worst_restitution_error("linear e=0.5", False) > 5e-3
     assert _worst_restitution_error("hertz floor=0.0", False) > 2e-3
+
+
+def _wall_bounce(vp, vw, gap_steps, wall_tangential=(0.0, 0.0), e=0.5, tc=1e-4, n=50.3,
+                 predict=True):
+    """Sphere (R0) moving at vp (m/s, normal) toward a plane wall z = 0 moving at vw (normal)
+    and wall_tangential (in its plane), linear law set for the wall contact (m* = m); gap of
+    gap_steps steps of relative travel. Returns e = -(u_out)/(u_in) in the wall frame."""
+    sp = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic())
+    g = sp.add("g", density=RHO)
+    sp["g", "g"] = laws.LinearViscoelastic.from_collision(tc=tc, e=e, mass=2 * g.mass(R0))
+    dt = tc / n
+    sim = pydpm.Simulation(sp, gravity=(0, 0, 0), dt=dt, detection=pydpm.BruteForce())
+    sim.engine.predict = predict
+    wall = pydpm.InfinitePlane((0, 0, 1), (0, 0, 0), species="g")
+    sim.add_wall(wall)
+    wall.set_velocity((wall_tangential[0], wall_tangential[1], vw), (0, 0, 0))
+    u = vp - vw
+    sim.particles.add((0, 0, R0 - u * dt * gap_steps), R0, velocity=(0, 0, vp), species="g")
+    sim.run(time=gap_steps * dt + 3 * tc, progress=False)
+    assert sim.walls[0].force[2] == 0.0            # the contact is over
+    return (sim.particles.velocity[0, 2] - vw) / -u
+
+
+def test_wall_restitution_independent_of_wall_velocity():
+    # Galilean invariance: the same relative motion in frames where the wall moves (normal
+    # and in its plane) gives the same restitution to rounding (only relative velocities,
+    # in the wall frame, enter the dashpot predictor and the edge resolution)
+    e0 = _wall_bounce(-1.0, 0.0, 143.725)
+    for vw, wt in ((-0.3, (0.0, 0.0)), (0.3, (0.0, 0.0)), (0.0, (0.4, -0.2)),
+                   (0.5, (-0.3, 0.1))):
+        assert _wall_bounce(-1.0 + vw, vw, 143.725, wt) == pytest.approx(e0, rel=1e-9)
+    # a wall velocity that changes the impact speed (the start phase changes with it): the
+    # linear law's e does not depend on the speed; left: the time-step error's dependence on
+    # where the contact starts within a step (3.6e-5 of e over all phases at t_c/50)
+    es = [_wall_bounce(-1.0, vw, 100.2 / (1.0 + vw)) for vw in (0.0, 0.5, -0.3)]
+    assert max(es) - min(es) < 5e-5 * e0
+
+
+def test_wall_restitution_has_no_jump_over_start_phases():
+    # each sample takes the part of its own step window in contact; a predicted overlap is
+    # never used to decide that a sample is the last one (that counted the end of a contact
+    # twice in a narrow band of start phases: e off by 7e-3). The spread over start phases
+    # is the smooth time-step error (1.8e-5 here); plain velocity Verlet jumps by 1.4e-2
+    phases = np.linspace(0.0, 1.0, 26)
+    es = [_wall_bounce(-0.7, 0.0, 100.0 + ph) for ph in phases]
+    assert max(es) - min(es) < 5e-5
+    vv = [_wall_bounce(-0.7, 0.0, 100.0 + ph, predict=False) for ph in phases]
+    assert max(vv) - min(vv) > 5e-3           # the test can fail: point forces jump
+
+
+def test_pair_restitution_independent_of_common_drift():
+    # two spheres approaching head-on at relative speed 1 m/s, plus a common drift velocity
+    # (along and across the line of centres): the same restitution to rounding
+    def bounce(drift, n=50.3, tc=1e-4):
+        sp = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic())
+        g = sp.add("g", density=RHO)
+        sp["g", "g"] = laws.LinearViscoelastic.from_collision(tc=tc, e=0.5, mass=g.mass(R0))
+        dt = tc / n
+        sim = pydpm.Simulation(sp, gravity=(0, 0, 0), dt=dt, detection=pydpm.BruteForce())
+        d = np.asarray(drift, float)
+        sim.particles.add((0, 0, 0), R0, velocity=tuple(d + (0.5, 0, 0)), species="g")
+        sim.particles.add((2 * R0 + 2.37 * dt, 0, 0), R0, velocity=tuple(d - (0.5, 0, 0)),
+                          species="g")
+        sim.run(time=4 * tc, progress=False)
+        v = sim.particles.velocity
+        return (v[1, 0] - v[0, 0]) / 1.0
+    e0 = bounce((0, 0, 0))
+    assert e0 == pytest.approx(0.5, rel=1e-3)
+    for drift in ((0.8, 0, 0), (-0.6, 0, 0), (0, 0.7, -0.3), (0.3, -0.5, 0.9)):
+        assert bounce(drift) == pytest.approx(e0, rel=1e-9)

@@ -16,7 +16,7 @@ from cython.parallel cimport prange
 
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
-from pydpm._ext.laws cimport (contact_force, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
+from pydpm._ext.laws cimport (contact_force, normal_force, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
                               L_ADHESION, NLAW, NPARAM, P_RANGE, H_TAN, H_ROLL, H_TOR,
                               H_PLASTIC, H_BOND, H_SIZE, NLAY, LAY_PRED, NREC, R_FN, R_FT,
                               R_EEL)
@@ -72,6 +72,7 @@ cdef struct Ctx:
     int record
     int pred
     double dt
+    double edge_reach   # laws (issue 4): bound on dt/2 |d(delta)/dt| (dashpot predictor), else 0
     double* prec
     double* pgeo
     unsigned char* pact
@@ -160,6 +161,19 @@ cdef inline void kick_drift_one(int i, double h, double dt, int pred,
         x[3 * i + a] += dt * v[3 * i + a]
 
 
+cdef inline double edge_reach(Ctx* c, int n) noexcept nogil:
+    # laws (issue 4): dt/2 times a bound on |d(delta)/dt| over the last step for any pair
+    # (2 max|v| + the Lees-Edwards speed): a candidate out of contact but closer than this may
+    # have left the contact within the first half of its step window; it is given to pair_one
+    cdef int i
+    cdef double a, va = 0.0
+    for i in range(n):
+        a = c.v[3 * i] * c.v[3 * i] + c.v[3 * i + 1] * c.v[3 * i + 1] + c.v[3 * i + 2] * c.v[3 * i + 2]
+        if a > va:
+            va = a
+    return 0.5 * c.dt * (2.01 * sqrt(va) + 1.01 * fabs(c.le_U if c.le_on else 0.0))
+
+
 cdef inline double max_range(Ctx* c) noexcept nogil:
     # Largest interaction range over the species table (pair_far's margin); 1e300 (no early
     # out) if a range is negative or not finite.
@@ -171,7 +185,9 @@ cdef inline double max_range(Ctx* c) noexcept nogil:
             return 1e300
         if v > m:
             m = v
-    return m
+    # a candidate out of contact whose step window reaches into it still gets its share of
+    # the normal impulse (laws.pxd normal_force): it is not far
+    return m + c.edge_reach
 
 
 cdef inline bint pair_far(Ctx* c, int k, int i, int j, double maxr) noexcept nogil:
@@ -1495,6 +1511,7 @@ cdef class Engine:
         c.record = record
         c.pred = pred
         c.dt = dt_hist
+        c.edge_reach = edge_reach(c, n) if (pred and dt_hist > 0.0) else 0.0
         c.prec = &self.prec[0, 0] if record else NULL
         c.pgeo = &self.pgeo[0, 0] if record else NULL
         c.pact = &self.pact[0] if record else NULL
@@ -1700,6 +1717,45 @@ cdef class Engine:
     # ---- end CG export (cgrun helper)
 
 
+cdef inline double pair_edge(Ctx* c, int k, int i, int j, const double* d, double dist2,
+                             double rsum, const double* prm, double* hist,
+                             double* nrm) noexcept nogil:
+    # laws (issue 4): a candidate out of contact (and out of range) that left the contact
+    # within the first half of its step window: its share of the normal impulse (laws.pxd
+    # normal_force), history read (Luding's plastic state) but not written; the caller drops
+    # the history
+    cdef double dist = sqrt(dist2), m, vn = 0.0, imi, imj, meff
+    cdef int a, ig
+    m = 1.0 / dist
+    for a in range(3):
+        nrm[a] = d[a] * m
+        vn += (c.v[3 * i + a] - c.v[3 * j + a]) * nrm[a]
+    if c.le_on and c.anyper:
+        ig = c.img[3 * k + c.le_g]
+        if ig != 0:
+            vn += ig * c.le_U * nrm[c.le_f]
+    imi = 0.0 if c.fixed[i] else c.im[i]
+    imj = 0.0 if c.fixed[j] else c.im[j]
+    meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
+    return normal_force(c.law + (c.sp[i] * c.S + c.sp[j]) * NLAW, prm, hist, c.lay,
+                        rsum - dist, -vn, -vn, c.r[i] * c.r[j] / rsum, meff, c.dt, NULL)
+
+
+cdef inline void pair_edge_record(Ctx* c, int k, int i, double fn, const double* nrm,
+                                  double delta) noexcept nogil:
+    cdef int a
+    cdef double ai = c.r[i] - 0.5 * delta
+    cdef double* rec = c.prec + k * NREC
+    for a in range(NREC):
+        rec[a] = 0.0
+    rec[R_FN] = fn
+    c.pact[k] = 1
+    for a in range(3):
+        c.pgeo[7 * k + a] = nrm[a]
+        c.pgeo[7 * k + 3 + a] = c.x[3 * i + a] - ai * nrm[a]
+    c.pgeo[7 * k + 6] = delta
+
+
 cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     """One candidate pair: 0 if not interacting (out zeroed), else 1 with out = force on i
     (3), torque on i (3), torque on j (3)."""
@@ -1743,13 +1799,24 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     hist = c.phist + k * c.hstride
     if dist2 >= reach * reach:
+        fn = 0.0
+        if c.edge_reach > 0.0 and dist2 < (rsum + c.edge_reach) * (rsum + c.edge_reach):
+            fn = pair_edge(c, k, i, j, d, dist2, rsum, prm, hist, nrm)
         for a in range(c.hs):
             hist[a] = 0.0
+        if fn == 0.0:
+            if c.record:
+                c.pact[k] = 0
+            for a in range(9):
+                out[a] = 0.0
+            return 0
+        for a in range(3):
+            out[a] = fn * nrm[a]
+            out[3 + a] = 0.0
+            out[6 + a] = 0.0
         if c.record:
-            c.pact[k] = 0
-        for a in range(9):
-            out[a] = 0.0
-        return 0
+            pair_edge_record(c, k, i, fn, nrm, rsum - sqrt(dist2))
+        return 1
     dist = sqrt(dist2)
     delta = rsum - dist
     rmin = r[i] if r[i] < r[j] else r[j]
@@ -1852,13 +1919,49 @@ cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
                         nl, cpl, &wgt)
     delta = rp - dist
     if delta <= -prm[P_RANGE]:
+        fn = 0.0
+        if c.edge_reach > 0.0 and delta > -rp:
+            # laws (issue 4): out of contact, but the contact may have ended within the first
+            # half of the step window: its share of the normal impulse (laws.pxd
+            # normal_force), from the relative normal velocity in the wall frame (the contact
+            # point's velocity on the moving or turning wall)
+            matvec3(R, nl, nrm)
+            ai = rp - 0.5 * delta
+            for a in range(3):
+                rc[a] = c.x[3 * p + a] - ai * nrm[a] - wp[a]
+            cross3(c.wang + 3 * k, rc, vw)
+            imi = 0.0
+            for a in range(3):
+                imi += (c.v[3 * p + a] - c.wvel[3 * k + a] - vw[a]) * nrm[a]
+            fn = normal_force(c.law + (si * c.S + c.wsp[k]) * NLAW, prm, hist, c.lay, delta,
+                              -imi, -imi, rp, 1.0 / c.im[p] if (c.im[p] > 0.0 and not c.fixed[p]) else 1e300,
+                              c.dt, NULL) * wgt
         for a in range(c.hs):
             hist[a] = 0.0
+        if fn == 0.0:
+            if c.record:
+                c.qact[q] = 0
+            for a in range(9):
+                out[a] = 0.0
+            return 0
+        for a in range(3):
+            fvec[a] = fn * nrm[a]
+            out[a] = fvec[a]
+            out[3 + a] = 0.0
+        cross3(rc, fvec, tmp)
+        for a in range(3):
+            out[6 + a] = -tmp[a]
         if c.record:
-            c.qact[q] = 0
-        for a in range(9):
-            out[a] = 0.0
-        return 0
+            rec = c.qrec + q * NREC
+            for a in range(NREC):
+                rec[a] = 0.0
+            rec[R_FN] = fn
+            c.qact[q] = 1
+            for a in range(3):
+                c.qgeo[7 * q + a] = nrm[a]
+                c.qgeo[7 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
+            c.qgeo[7 * q + 6] = delta
+        return 1
     if delta > c.maxov * rp and c.error == 0:
         c.error = ERR_OVERLAP
         c.err_i = p

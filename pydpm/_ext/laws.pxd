@@ -152,9 +152,11 @@ cdef inline double normal_luding(const double* P, double* hist, const int* lay, 
     # delta_max (history) capped at delta* = k2max/(k2max - k1) phi_f 2R*; k2 constant or
     # k1 + (k2max - k1) delta_max/delta*; delta0 = (1 - k1/k2) delta_max. Sintering adds a
     # plastic overlap that grows at a rate P_SRATE up to P_SMAX 2R*; delta0 is the larger one.
-    # dz: where the elastic force ends in a kink at zero (delta0 on the unloading branch
-    # without cohesion; the force is 0 below it), else 0. peak: the largest overlap of the
-    # smooth path within this step's window when it turns there (>= delta), else 0.
+    # The history is written only when dt > 0.
+    # dz (2 doubles): on the unloading branch without cohesion the elastic force is
+    # k2 max(delta - delta0, 0), with a kink at delta0: dz[0] = delta0, dz[1] = k2; else dz
+    # is left at 0. peak: the largest overlap of the smooth path within this step's window
+    # when it turns there (>= delta), else 0.
     cdef double k1 = P[P_K1], k2max = P[P_K2], kc = P[P_KC]
     cdef double* h = hist + lay[H_PLASTIC]
     cdef double dstar, dmax, k2, d0, f, ds, stiff, delta_top
@@ -192,11 +194,16 @@ cdef inline double normal_luding(const double* P, double* hist, const int* lay, 
     elif f < -kc * delta:
         f = -kc * delta
         stiff = -kc
+        if kc == 0.0:
+            stiff = 0.0
+            dz[0] = d0
+            dz[1] = k2
     elif delta > d0:
         if delta >= dmax and delta < dstar:
             stiff = k1      # loading: the two branches meet here (to rounding)
         elif kc == 0.0:
             dz[0] = d0
+            dz[1] = k2
         if eel != NULL:
             eel[0] += 0.5 * k2 * (delta - d0) * (delta - d0)
     fe[0] = f
@@ -204,42 +211,51 @@ cdef inline double normal_luding(const double* P, double* hist, const int* lay, 
     return stiff
 
 
-cdef inline double _edge_power(double s, int hz, int dashpot) noexcept nogil:
-    # s^(p+1) for the elastic force ~ delta^p, s^(q+1) for the dashpot coefficient ~ delta^q;
-    # p, q = 3/2, 1/4 (Hertz) or 1, 0 (linear branches)
-    if s <= 0.0:
+cdef inline double _edge_pow(double x, int hz, int dashpot) noexcept nogil:
+    # x^p for the elastic force ~ delta^p, x^q for the dashpot coefficient ~ delta^q, 0 for
+    # x <= 0; p, q = 3/2, 1/4 (Hertz) or 1, 0 (linear branches)
+    if x <= 0.0:
         return 0.0
     if hz:
-        return s * sqrt(sqrt(s)) if dashpot else s * s * sqrt(s)
-    return s if dashpot else s * s
+        return sqrt(sqrt(x)) if dashpot else x * sqrt(x)
+    return 1.0 if dashpot else x
 
 
-cdef inline double normal_edge_force(double fe, double eta, double delta, double lo,
-                                     double hi, double rate_in, double rate_out, double dt,
-                                     int hz) noexcept nogil:
+cdef inline double _edge_seg(double A, double a, double b, double span, double scale,
+                             int hz) noexcept nogil:
+    # integral over `span` seconds of A max(x, 0)^p, x linear from a to b: the change of the
+    # potential A x^(p+1)/(p+1) over the rate (b - a)/span
+    cdef double ap
+    if fabs(b - a) > 1e-6 * scale:
+        ap = 0.4 if hz else 0.5
+        return span * ap * A * (_edge_pow(b, hz, 0) * b - _edge_pow(a, hz, 0) * a) / (b - a)
+    return span * A * _edge_pow(0.5 * (a + b), hz, 0)
+
+
+cdef inline double normal_window_force(double A, double B, double lo, double mid, double hi,
+                                       double dt, int back, double scale,
+                                       int hz) noexcept nogil:
     """Mean normal force over the step window [t - dt/2, t + dt/2] of a sample whose window
     meets the start or the end of the contact.
 
-    The overlap runs linearly from `lo` (at t - dt/2, or 0 at the onset) to delta (at t) with
-    rate `rate_in`, then to `hi` (at t + dt/2, or 0 at the separation) with rate `rate_out`.
-    The elastic force is extrapolated from the sample as fe (x/delta)^p and the dashpot
-    coefficient as eta (x/delta)^q: the elastic impulse of a segment is the change of the
-    potential over the rate, the dashpot impulse the change of the dissipation potential
-    (exact, whatever the speed). A window that starts (ends) out of contact takes the part of the
-    previous (next) window that lies in contact, whose own sample sees no overlap.
+    The overlap x runs linearly from `lo` at t - dt/2 (from the half-step velocity, exact for
+    the drift) to `mid` at t and on to `hi` at t + dt/2 (from the predicted velocity); the
+    elastic force is A x^p and the dashpot force B x^q dx/dt where x > 0, nothing elsewhere.
+    The elastic impulse of a piece of the path is the change of the potential over the rate,
+    the dashpot impulse the change of the dissipation potential B x^(q+1)/(q+1) (exact
+    whatever the speed). back = 1: the previous sample saw no overlap (`lo` is then that
+    sample's overlap, at t - dt): the window reaches back to the contact start, so the part
+    of the previous window in contact is taken here.
     """
-    cdef double ael = 0.4 if hz else 0.5, ad = 0.8 if hz else 1.0
-    cdef double h = 0.5 * dt, j1, j2, jd, sl = lo / delta, sh = hi / delta
-    if h * fabs(rate_in) > 1e-6 * delta:
-        j1 = ael * fe * delta * (1.0 - _edge_power(sl, hz, 0)) / rate_in
+    cdef double aq = 0.8 if hz else 1.0
+    cdef double j
+    if back:
+        j = _edge_seg(A, lo, mid, dt, scale, hz)
     else:
-        j1 = fe * h
-    if h * fabs(rate_out) > 1e-6 * delta:
-        j2 = ael * fe * delta * (_edge_power(sh, hz, 0) - 1.0) / rate_out
-    else:
-        j2 = fe * h
-    jd = ad * eta * delta * (_edge_power(sh, hz, 1) - _edge_power(sl, hz, 1))
-    return (j1 + j2 + jd) / dt
+        j = _edge_seg(A, lo, mid, 0.5 * dt, scale, hz)
+    j += _edge_seg(A, mid, hi, 0.5 * dt, scale, hz)
+    j += aq * B * (_edge_pow(hi, hz, 1) * hi - _edge_pow(lo, hz, 1) * lo)
+    return j / dt
 
 
 cdef inline double overlap_peak(double delta, double rate_h, double rate_d,
@@ -257,71 +273,102 @@ cdef inline double overlap_peak(double delta, double rate_h, double rate_d,
 cdef inline double normal_force(const int* law, const double* P, double* hist, const int* lay,
                                 double delta, double rate_h, double rate_d, double reff,
                                 double meff, double dt, double* eel) noexcept nogil:
-    """Normal force (+ repulsive) at overlap delta > 0.
+    """Normal force (+ repulsive) at overlap delta.
 
     rate_h: d(delta)/dt over the last step (from the half-step velocities, exact for the
-    drift); rate_d: its estimate at the force time (the dashpot velocity). In a stepping pass
-    with the dashpot predictor (dt > 0, lay[LAY_PRED] == 1):
+    drift); rate_d: its estimate at the force time (the dashpot velocity). Without the
+    dashpot predictor (plain velocity Verlet) or in a non-stepping pass (dt == 0), the force
+    is the point value at delta > 0 with rate_d as the dashpot velocity, 0 at delta <= 0.
+    In a stepping pass with the predictor (dt > 0, lay[LAY_PRED] == 1):
       * the predicted velocity v + dt F/m misses the change of this contact's own force over
         the step; it is corrected by the contact's stiffness: rate_d -= dt^2/2 k rate_h / m*
         (second order for the dashpot: restitution error ~1e-4 at t_c/50 instead of 1e-3);
-      * a sample whose step window meets the contact start or end (the previous overlap
-        delta - dt rate_h, or the predicted next one, is not positive) gets the mean force over
-        its window (`normal_edge_force`) instead of its point value: the dashpot force jumps
-        at contact and the Hertz dashpot ~ delta^(1/4) is singular there, so point values give
-        an O(dt) error that depends on where the contact edges fall within a step.
-    Samples whose window lies inside the contact are unchanged apart from the dashpot
-    velocity. Otherwise (plain velocity Verlet, or a non-stepping pass) rate_d is used as is.
+      * a sample whose step window [t - dt/2, t + dt/2] meets the contact start or end takes
+        its mean force (`normal_window_force`) instead of its point value: the dashpot force
+        jumps at contact and the Hertz dashpot ~ delta^(1/4) is singular there, so point
+        values give an O(dt) error that depends on where the contact edges fall within a
+        step. The edges are told from the past only, never from a prediction: the first
+        sample in contact (previous overlap delta - dt rate_h <= 0) reaches back to the
+        contact start; at the end, each sample takes the part of its own window in contact,
+        also the first sample out of contact (delta <= 0 < delta - dt/2 rate_h; the engine
+        calls the law for such candidates). So no part of a contact is counted twice or
+        lost when the predicted path is off (dense packings, rotating walls).
+    Only relative velocities enter (Galilean invariant; a wall's contact-point velocity is
+    part of the relative velocity).
     """
-    cdef int kind = law[L_NORMAL], hz = 0
-    cdef double fe = 0.0, eta = 0.0, dz = 0.0, peak = 0.0, stiff, f, r, rn, dprev, dnext, lo
-    cdef double hi, x
+    cdef int kind = law[L_NORMAL], hz = 0, back = 0
+    cdef double fe = 0.0, eta = 0.0, peak = 0.0, stiff, f, r, rn, lo, hi, xs, h, dtl, A, B
+    cdef double dz[2]
     cdef int resolve = dt > 0.0 and lay[LAY_PRED] == 1
+    dz[0] = 0.0
+    dz[1] = 0.0
+    h = 0.5 * dt
+    if delta > 0.0:
+        xs = delta
+        dtl = dt
+        if resolve and (kind == NORMAL_LUDING or kind == NORMAL_SINTER):
+            peak = overlap_peak(delta, rate_h, rate_d, dt)
+    else:
+        if not resolve:
+            return 0.0
+        # out of contact, but the contact ended within the first half of this sample's
+        # window: the law is evaluated at the overlap at the window start (history left
+        # untouched) and integrated from there to the contact end
+        lo = delta - h * rate_h
+        if lo <= 0.0:
+            return 0.0
+        xs = lo
+        dtl = 0.0
+        eel = NULL
     if kind == NORMAL_LINEAR:
-        stiff = normal_linear(P, delta, &fe, &eta, eel)
+        stiff = normal_linear(P, xs, &fe, &eta, eel)
     elif kind == NORMAL_HERTZ:
-        stiff = normal_hertz(P, delta, reff, meff, &fe, &eta, eel)
+        stiff = normal_hertz(P, xs, reff, meff, &fe, &eta, eel)
         hz = 1
     elif kind == NORMAL_LUDING:
-        if resolve:
-            peak = overlap_peak(delta, rate_h, rate_d, dt)
-        stiff = normal_luding(P, hist, lay, delta, reff, dt, 0, peak, &fe, &eta, &dz, eel)
+        stiff = normal_luding(P, hist, lay, xs, reff, dtl, 0, peak, &fe, &eta, dz, eel)
     elif kind == NORMAL_SINTER:
-        if resolve:
-            peak = overlap_peak(delta, rate_h, rate_d, dt)
-        stiff = normal_luding(P, hist, lay, delta, reff, dt, 1, peak, &fe, &eta, &dz, eel)
+        stiff = normal_luding(P, hist, lay, xs, reff, dtl, 1, peak, &fe, &eta, dz, eel)
     else:
         return 0.0
-    if resolve:
-        r = rate_d - 0.5 * dt * dt * stiff * rate_h / meff
-        rn = 2.0 * r - rate_h
-        dprev = delta - dt * rate_h
-        dnext = delta + dt * rn
-        if dz == 0.0:
-            if dprev > 0.0 and dnext > 0.0:
+    if not resolve:
+        f = fe + eta * rate_d
+    else:
+        if delta > 0.0:
+            r = rate_d - 0.5 * dt * dt * stiff * rate_h / meff
+            rn = 2.0 * r - rate_h
+            hi = delta + h * rn
+            lo = delta - dt * rate_h
+            if lo <= 0.0:
+                back = 1        # the previous sample saw no overlap: reach back to the start
+            else:
+                lo = delta - h * rate_h
+        else:
+            r = rate_d
+            hi = delta          # the second half lies out of contact
+        if dz[1] == 0.0:
+            if back == 0 and hi > 0.0 and delta > 0.0:
                 f = fe + eta * r
             else:
-                lo = 0.0 if dprev <= 0.0 else delta - 0.5 * dt * rate_h
-                hi = 0.0 if dnext <= 0.0 else delta + 0.5 * dt * rn
-                f = normal_edge_force(fe, eta, delta, lo, hi, rate_h, rn, dt, hz)
+                if hz:
+                    A = fe / (xs * sqrt(xs))
+                    B = eta / sqrt(sqrt(xs))
+                else:
+                    A = fe / xs
+                    B = eta
+                f = normal_window_force(A, B, lo, delta, hi, dt, back, xs, hz)
         else:
-            # Luding unloading without cohesion: the elastic force k2 (delta - dz) ends at
-            # dz > 0, the dashpot at delta = 0; each edge is resolved on its own
-            x = delta - dz
-            if x - dt * rate_h > 0.0 and x + dt * rn > 0.0:
+            # Luding unloading without cohesion: the elastic force k2 max(x - delta0, 0) ends
+            # at delta0 > 0 (each sample takes its own window there), the dashpot at x = 0
+            if lo > dz[0] and hi > dz[0] and delta > dz[0]:
                 f = fe
             else:
-                lo = 0.0 if x - dt * rate_h <= 0.0 else x - 0.5 * dt * rate_h
-                hi = 0.0 if x + dt * rn <= 0.0 else x + 0.5 * dt * rn
-                f = normal_edge_force(fe, 0.0, x, lo, hi, rate_h, rn, dt, 0)
-            if dprev > 0.0 and dnext > 0.0:
+                f = normal_window_force(dz[1], 0.0, lo - dz[0], delta - dz[0], hi - dz[0], dt,
+                                        0, xs, 0)
+            if back == 0 and hi > 0.0 and delta > 0.0:
                 f += eta * r
             elif eta != 0.0:
-                lo = 0.0 if dprev <= 0.0 else delta - 0.5 * dt * rate_h
-                hi = 0.0 if dnext <= 0.0 else delta + 0.5 * dt * rn
-                f += normal_edge_force(0.0, eta, delta, lo, hi, rate_h, rn, dt, 0)
-    else:
-        f = fe + eta * rate_d
+                f += normal_window_force(0.0, eta, lo, delta, hi, dt, back, xs, 0)
     if P[P_FLOOR] != 0.0 and f < 0.0:
         f = 0.0
     return f
@@ -527,8 +574,11 @@ cdef inline double contact_force(const int* law, const double* P, double* hist, 
     if law[L_ADHESION] != ADH_NONE:
         fn_adh = adhesion_force(law, P, hist, lay, delta, reff, dt, eel)
     if delta <= 0.0:
-        # within an interaction range but not touching: only the adhesive part acts; the
-        # friction springs are released
+        # within an interaction range but not touching: only the adhesive part acts (and,
+        # with the dashpot predictor, the part of the contact within this sample's window,
+        # evaluated before the plastic state is dropped); the friction springs are released
+        if lay[LAY_PRED] == 1 and dt > 0.0:
+            fn_adh += normal_force(law, P, hist, lay, delta, -vn, -vnd, reff, meff, dt, NULL)
         if lay[H_TAN] >= 0:
             zero3(hist + lay[H_TAN])
         if lay[H_ROLL] >= 0:
