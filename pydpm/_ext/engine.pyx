@@ -16,7 +16,8 @@ from cython.parallel cimport prange
 
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
-from pydpm._ext.laws cimport (contact_force, normal_force, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
+from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
+                              TANG_MINDLIN, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
                               L_ADHESION, NLAW, NPARAM, P_RANGE, H_TAN, H_ROLL, H_TOR,
                               H_PLASTIC, H_BOND, H_SIZE, NLAY, LAY_PRED, NREC, R_FN, R_FT,
                               R_EEL)
@@ -73,6 +74,9 @@ cdef struct Ctx:
     int pred
     double dt
     double edge_reach   # laws (issue 4): bound on dt/2 |d(delta)/dt| (dashpot predictor), else 0
+    int rows            # 1: pair_one/wall_one must zero `out` when not interacting (threaded rows)
+    int need_rm         # 1: some law part (or the predictor) reads the reduced radius and mass
+    int spin            # 1: some law part gives tangential forces or torques (else torques are 0)
     double* prec
     double* pgeo
     unsigned char* pact
@@ -159,6 +163,25 @@ cdef inline void kick_drift_one(int i, double h, double dt, int pred,
             wd[3 * i + a] = w[3 * i + a]
     for a in range(3):
         x[3 * i + a] += dt * v[3 * i + a]
+
+
+cdef inline void law_needs(Ctx* c, int pred) noexcept nogil:
+    # What the pair kernel may skip for every pair of this scene: the reduced radius and mass
+    # (read by Hertz, Luding, Mindlin, rolling, torsion, adhesion and the predictor; not by the
+    # linear normal force and sliding friction under plain velocity Verlet), and the torques
+    # (zero without tangential, rolling and torsion parts)
+    cdef int a
+    cdef const int* lw
+    c.need_rm = pred
+    c.spin = 0
+    for a in range(c.S * c.S):
+        lw = c.law + a * NLAW
+        if ((lw[L_NORMAL] != NORMAL_LINEAR and lw[L_NORMAL] != NORMAL_NONE)
+                or lw[L_TANGENTIAL] == TANG_MINDLIN or lw[L_ROLLING] != 0
+                or lw[L_TORSION] != 0 or lw[L_ADHESION] != 0):
+            c.need_rm = 1
+        if lw[L_TANGENTIAL] != 0 or lw[L_ROLLING] != 0 or lw[L_TORSION] != 0:
+            c.spin = 1
 
 
 cdef inline double edge_reach(Ctx* c, int n) noexcept nogil:
@@ -1512,6 +1535,8 @@ cdef class Engine:
         c.pred = pred
         c.dt = dt_hist
         c.edge_reach = edge_reach(c, n) if (pred and dt_hist > 0.0) else 0.0
+        c.rows = 1 if self.threads > 0 else 0
+        law_needs(c, pred)
         c.prec = &self.prec[0, 0] if record else NULL
         c.pgeo = &self.pgeo[0, 0] if record else NULL
         c.pact = &self.pact[0] if record else NULL
@@ -1598,8 +1623,10 @@ cdef class Engine:
                         for a in range(3):
                             f[3 * i + a] += buf[a]
                             f[3 * q + a] -= buf[a]
-                            t[3 * i + a] += buf[3 + a]
-                            t[3 * q + a] += buf[6 + a]
+                        if c.spin:
+                            for a in range(3):
+                                t[3 * i + a] += buf[3 + a]
+                                t[3 * q + a] += buf[6 + a]
             else:
                 nfar = P
                 for k in range(P):
@@ -1610,8 +1637,10 @@ cdef class Engine:
                         for a in range(3):
                             f[3 * i + a] += buf[a]
                             f[3 * q + a] -= buf[a]
-                            t[3 * i + a] += buf[3 + a]
-                            t[3 * q + a] += buf[6 + a]
+                        if c.spin:
+                            for a in range(3):
+                                t[3 * i + a] += buf[3 + a]
+                                t[3 * q + a] += buf[6 + a]
             self.far_fraction = nfar / <double> P if P > 0 else 0.0
             for q in range(Q):
                 if wall_one(&c, q, buf):
@@ -1791,8 +1820,12 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
             ig = c.img[3 * k + c.le_g]
             if ig != 0:
                 d[c.le_f] += ig * c.le_s
-    si = c.sp[i]
-    sj = c.sp[j]
+    if c.S == 1:
+        si = 0
+        sj = 0
+    else:
+        si = c.sp[i]
+        sj = c.sp[j]
     prm = c.par + (si * c.S + sj) * NPARAM
     rsum = r[i] + r[j]
     reach = rsum + prm[P_RANGE]
@@ -1807,8 +1840,9 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
         if fn == 0.0:
             if c.record:
                 c.pact[k] = 0
-            for a in range(9):
-                out[a] = 0.0
+            if c.rows:
+                for a in range(9):
+                    out[a] = 0.0
             return 0
         for a in range(3):
             out[a] = fn * nrm[a]
@@ -1838,8 +1872,10 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
         for a in range(3):
             vrel[a] = v[3 * i + a] - v[3 * j + a]
             wrel[a] = 0.0
-            vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a]
-            wreld[a] = 0.0
+        if c.pred:
+            for a in range(3):
+                vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a]
+                wreld[a] = 0.0
     else:
         # contact-point velocities: v_i + w_i x (-ai n) - (v_j + w_j x (aj n))
         cross3(&w[3 * i], nrm, tmp)
@@ -1853,29 +1889,41 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
             for a in range(3):
                 vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
                 wreld[a] = c.wd[3 * i + a] - c.wd[3 * j + a]
-        else:
-            for a in range(3):
-                vreld[a] = vrel[a]
-                wreld[a] = wrel[a]
     if c.le_on and c.anyper:
         ig = c.img[3 * k + c.le_g]
         if ig != 0:
             # the image across the gradient boundary moves with -image[g] U along flow
             vrel[c.le_f] += ig * c.le_U
-            vreld[c.le_f] += ig * c.le_U
-    reff = r[i] * r[j] / rsum
-    imi = 0.0 if c.fixed[i] else c.im[i]
-    imj = 0.0 if c.fixed[j] else c.im[j]
-    meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
+            if c.pred:
+                vreld[c.le_f] += ig * c.le_U
+    if c.need_rm:
+        reff = r[i] * r[j] / rsum
+        imi = 0.0 if c.fixed[i] else c.im[i]
+        imj = 0.0 if c.fixed[j] else c.im[j]
+        meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
+    else:
+        reff = 0.0          # not read by this scene's law parts
+        meff = 0.0
     if c.record:
         rec = c.prec + k * NREC
-    fn = contact_force(lw, prm, hist, c.lay, nrm, delta, vrel,
-                       wrel, vreld, wreld, reff, meff, c.dt, ft, trt, rec)
-    cross3(nrm, ft, tmp)
-    for a in range(3):
-        out[a] = fn * nrm[a] + ft[a]
-        out[3 + a] = -ai * tmp[a] + trt[a]
-        out[6 + a] = -aj * tmp[a] - trt[a]
+    # plain velocity Verlet: the dashpot velocities are the half-step ones, the same buffers
+    if c.pred:
+        fn = contact_force(lw, prm, hist, c.lay, nrm, delta, vrel,
+                           wrel, vreld, wreld, reff, meff, c.dt, ft, trt, rec)
+    else:
+        fn = contact_force(lw, prm, hist, c.lay, nrm, delta, vrel,
+                           wrel, vrel, wrel, reff, meff, c.dt, ft, trt, rec)
+    if c.spin:
+        cross3(nrm, ft, tmp)
+        for a in range(3):
+            out[a] = fn * nrm[a] + ft[a]
+            out[3 + a] = -ai * tmp[a] + trt[a]
+            out[6 + a] = -aj * tmp[a] - trt[a]
+    else:
+        for a in range(3):
+            out[a] = fn * nrm[a]
+            out[3 + a] = 0.0
+            out[6 + a] = 0.0
     if c.record:
         c.pact[k] = 1
         for a in range(3):
@@ -1941,8 +1989,9 @@ cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
         if fn == 0.0:
             if c.record:
                 c.qact[q] = 0
-            for a in range(9):
-                out[a] = 0.0
+            if c.rows:
+                for a in range(9):
+                    out[a] = 0.0
             return 0
         for a in range(3):
             fvec[a] = fn * nrm[a]

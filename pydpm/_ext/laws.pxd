@@ -270,6 +270,31 @@ cdef inline double overlap_peak(double delta, double rate_h, double rate_d,
     return 0.0
 
 
+cdef inline double normal_point(const int* law, const double* P, double* hist, const int* lay,
+                                double delta, double rate_d, double reff, double meff,
+                                double dt, double* eel) noexcept nogil:
+    """Normal force at overlap delta > 0 from the point value, with rate_d as the dashpot
+    velocity: plain velocity Verlet, and non-stepping passes (`normal_force` without the
+    predictor, kept small so that it inlines into the dispatch)."""
+    cdef int kind = law[L_NORMAL]
+    cdef double fe = 0.0, eta = 0.0, f
+    cdef double dz[2]
+    if kind == NORMAL_LINEAR:
+        normal_linear(P, delta, &fe, &eta, eel)
+    elif kind == NORMAL_HERTZ:
+        normal_hertz(P, delta, reff, meff, &fe, &eta, eel)
+    elif kind == NORMAL_LUDING:
+        normal_luding(P, hist, lay, delta, reff, dt, 0, 0.0, &fe, &eta, dz, eel)
+    elif kind == NORMAL_SINTER:
+        normal_luding(P, hist, lay, delta, reff, dt, 1, 0.0, &fe, &eta, dz, eel)
+    else:
+        return 0.0
+    f = fe + eta * rate_d
+    if P[P_FLOOR] != 0.0 and f < 0.0:
+        f = 0.0
+    return f
+
+
 cdef inline double normal_force(const int* law, const double* P, double* hist, const int* lay,
                                 double delta, double rate_h, double rate_d, double reff,
                                 double meff, double dt, double* eel) noexcept nogil:
@@ -297,7 +322,7 @@ cdef inline double normal_force(const int* law, const double* P, double* hist, c
     part of the relative velocity).
     """
     cdef int kind = law[L_NORMAL], hz = 0, back = 0
-    cdef double fe = 0.0, eta = 0.0, peak = 0.0, stiff, f, r, rn, lo, hi, xs, h, dtl, A, B
+    cdef double fe = 0.0, eta = 0.0, peak = 0.0, stiff, f, r, rn, lo, hi, xs, h, dtl, A, B, near
     cdef double dz[2]
     cdef int resolve = dt > 0.0 and lay[LAY_PRED] == 1
     dz[0] = 0.0
@@ -338,6 +363,10 @@ cdef inline double normal_force(const int* law, const double* P, double* hist, c
             r = rate_d - 0.5 * dt * dt * stiff * rate_h / meff
             rn = 2.0 * r - rate_h
             hi = delta + h * rn
+            # a window mean also where the contact is predicted to end within the next step
+            # (the point value of the Hertz dashpot ~ delta^(1/4) is poor there); it covers
+            # only this sample's window, so the prediction decides nothing else
+            near = delta + dt * rn
             lo = delta - dt * rate_h
             if lo <= 0.0:
                 back = 1        # the previous sample saw no overlap: reach back to the start
@@ -346,8 +375,9 @@ cdef inline double normal_force(const int* law, const double* P, double* hist, c
         else:
             r = rate_d
             hi = delta          # the second half lies out of contact
+            near = delta
         if dz[1] == 0.0:
-            if back == 0 and hi > 0.0 and delta > 0.0:
+            if back == 0 and near > 0.0 and delta > 0.0:
                 f = fe + eta * r
             else:
                 if hz:
@@ -360,12 +390,12 @@ cdef inline double normal_force(const int* law, const double* P, double* hist, c
         else:
             # Luding unloading without cohesion: the elastic force k2 max(x - delta0, 0) ends
             # at delta0 > 0 (each sample takes its own window there), the dashpot at x = 0
-            if lo > dz[0] and hi > dz[0] and delta > dz[0]:
+            if lo > dz[0] and near > dz[0] and delta > dz[0]:
                 f = fe
             else:
                 f = normal_window_force(dz[1], 0.0, lo - dz[0], delta - dz[0], hi - dz[0], dt,
                                         0, xs, 0)
-            if back == 0 and hi > 0.0 and delta > 0.0:
+            if back == 0 and near > 0.0 and delta > 0.0:
                 f += eta * r
             elif eta != 0.0:
                 f += normal_window_force(0.0, eta, lo, delta, hi, dt, back, xs, 0)
@@ -562,10 +592,13 @@ cdef inline double contact_force(const int* law, const double* P, double* hist, 
     cdef double eel_sum = 0.0
     # energies are summed only when a writer asks for them (rec != NULL)
     cdef double* eel = &eel_sum if rec != NULL else NULL
+    # vreld == vrel (the same buffer, plain velocity Verlet): the estimates are not recomputed
+    cdef int same = vreld == vrel
     cdef double vn = dot3(vrel, n)
-    cdef double vnd = dot3(vreld, n)
+    cdef double vnd = vn if same else dot3(vreld, n)
     cdef double vt[3]
     cdef double vtd[3]
+    cdef const double* vtp
     cdef double fn, fn_adh = 0.0, kt_m = 0.0
     cdef int kind
     zero3(ft)
@@ -597,24 +630,26 @@ cdef inline double contact_force(const int* law, const double* P, double* hist, 
             rec[R_TOVL] = 0.0
             rec[R_EEL] = eel_sum
         return fn_adh
-    fn = normal_force(law, P, hist, lay, delta, -vn, -vnd, reff, meff, dt, eel)
-    if kind == TANG_SLIDING:
+    if lay[LAY_PRED] == 1 and dt > 0.0:
+        fn = normal_force(law, P, hist, lay, delta, -vn, -vnd, reff, meff, dt, eel)
+    else:
+        fn = normal_point(law, P, hist, lay, delta, -vnd, reff, meff, dt, eel)
+    if kind != TANG_NONE:
         vt[0] = vrel[0] - vn * n[0]
         vt[1] = vrel[1] - vn * n[1]
         vt[2] = vrel[2] - vn * n[2]
-        vtd[0] = vreld[0] - vnd * n[0]
-        vtd[1] = vreld[1] - vnd * n[1]
-        vtd[2] = vreld[2] - vnd * n[2]
-        tangential_sliding(P, hist + lay[H_TAN], n, vt, vtd, fn, dt, ft, eel)
-    elif kind == TANG_MINDLIN:
-        vt[0] = vrel[0] - vn * n[0]
-        vt[1] = vrel[1] - vn * n[1]
-        vt[2] = vrel[2] - vn * n[2]
-        vtd[0] = vreld[0] - vnd * n[0]
-        vtd[1] = vreld[1] - vnd * n[1]
-        vtd[2] = vreld[2] - vnd * n[2]
-        kt_m = tangential_mindlin(P, hist + lay[H_TAN], n, vt, vtd, fn, delta, reff, meff, dt,
-                                  ft, eel)
+        if same:
+            vtp = vt
+        else:
+            vtd[0] = vreld[0] - vnd * n[0]
+            vtd[1] = vreld[1] - vnd * n[1]
+            vtd[2] = vreld[2] - vnd * n[2]
+            vtp = vtd
+        if kind == TANG_SLIDING:
+            tangential_sliding(P, hist + lay[H_TAN], n, vt, vtp, fn, dt, ft, eel)
+        elif kind == TANG_MINDLIN:
+            kt_m = tangential_mindlin(P, hist + lay[H_TAN], n, vt, vtp, fn, delta, reff, meff,
+                                      dt, ft, eel)
     if law[L_ROLLING] == SPRING_LINEAR:
         rolling_spring(P, hist + lay[H_ROLL], n, wrel, wreld, reff, fn, dt, trt, eel)
     if law[L_TORSION] == SPRING_LINEAR:
