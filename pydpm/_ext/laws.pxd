@@ -417,9 +417,15 @@ cdef inline void capped_spring(double* s, const double* n, const double* vel,
     s[0] += vel[0] * dt
     s[1] += vel[1] * dt
     s[2] += vel[2] * dt
-    f[0] = -k * s[0] - g * veld[0]
-    f[1] = -k * s[1] - g * veld[1]
-    f[2] = -k * s[2] - g * veld[2]
+    if g != 0.0:
+        f[0] = -k * s[0] - g * veld[0]
+        f[1] = -k * s[1] - g * veld[1]
+        f[2] = -k * s[2] - g * veld[2]
+    else:
+        # no dashpot (the peers' scenes): the same values, without reading veld
+        f[0] = -k * s[0]
+        f[1] = -k * s[1]
+        f[2] = -k * s[2]
     f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2]
     if f2 > f_static * f_static:
         scale = f_dynamic / sqrt(f2)
@@ -427,9 +433,14 @@ cdef inline void capped_spring(double* s, const double* n, const double* vel,
         f[1] *= scale
         f[2] *= scale
         if k > 0.0:
-            s[0] = -(f[0] + g * veld[0]) / k
-            s[1] = -(f[1] + g * veld[1]) / k
-            s[2] = -(f[2] + g * veld[2]) / k
+            if g != 0.0:
+                s[0] = -(f[0] + g * veld[0]) / k
+                s[1] = -(f[1] + g * veld[1]) / k
+                s[2] = -(f[2] + g * veld[2]) / k
+            else:
+                s[0] = -f[0] / k
+                s[1] = -f[1] / k
+                s[2] = -f[2] / k
     if eel != NULL:
         eel[0] += 0.5 * k * (s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
 
