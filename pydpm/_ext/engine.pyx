@@ -16,9 +16,11 @@ from cython.parallel cimport prange
 
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
-from pydpm._ext.laws cimport (contact_force, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
+from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
+                              TANG_MINDLIN, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
                               L_ADHESION, NLAW, NPARAM, P_RANGE, H_TAN, H_ROLL, H_TOR,
-                              H_PLASTIC, H_BOND, H_SIZE, NLAY, NREC, R_FN, R_FT, R_EEL)
+                              H_PLASTIC, H_BOND, H_SIZE, NLAY, LAY_PRED, NREC, R_FN, R_FT,
+                              R_EEL)
 from pydpm._ext.wallgeom cimport (wall_distance, wall_candidates, wall_contact, WALL_MESH,
                                   WALL_UNION)
 from pydpm._ext.cg_hook cimport CGView, cg_hook_fn, CG_REC_FULL, CG_REC_LIGHT, CG_MAX_HOOKS
@@ -72,6 +74,10 @@ cdef struct Ctx:
     int record
     int pred
     double dt
+    double edge_reach   # laws (issue 4): bound on dt/2 |d(delta)/dt| (dashpot predictor), else 0
+    int rows            # 1: pair_one/wall_one must zero `out` when not interacting (threaded rows)
+    int need_rm         # 1: some law part (or the predictor) reads the reduced radius and mass
+    int spin            # 1: some law part gives tangential forces or torques (else torques are 0)
     double* prec
     double* pgeo
     unsigned char* pact
@@ -162,6 +168,38 @@ cdef inline void kick_drift_one(int i, double h, double dt, int pred,
         x[3 * i + a] += dt * v[3 * i + a]
 
 
+cdef inline void law_needs(Ctx* c, int pred) noexcept nogil:
+    # What the pair kernel may skip for every pair of this scene: the reduced radius and mass
+    # (read by Hertz, Luding, Mindlin, rolling, torsion, adhesion and the predictor; not by the
+    # linear normal force and sliding friction under plain velocity Verlet), and the torques
+    # (zero without tangential, rolling and torsion parts)
+    cdef int a
+    cdef const int* lw
+    c.need_rm = pred
+    c.spin = 0
+    for a in range(c.S * c.S):
+        lw = c.law + a * NLAW
+        if ((lw[L_NORMAL] != NORMAL_LINEAR and lw[L_NORMAL] != NORMAL_NONE)
+                or lw[L_TANGENTIAL] == TANG_MINDLIN or lw[L_ROLLING] != 0
+                or lw[L_TORSION] != 0 or lw[L_ADHESION] != 0):
+            c.need_rm = 1
+        if lw[L_TANGENTIAL] != 0 or lw[L_ROLLING] != 0 or lw[L_TORSION] != 0:
+            c.spin = 1
+
+
+cdef inline double edge_reach(Ctx* c, int n) noexcept nogil:
+    # laws (issue 4): dt/2 times a bound on |d(delta)/dt| over the last step for any pair
+    # (2 max|v| + the Lees-Edwards speed): a candidate out of contact but closer than this may
+    # have left the contact within the first half of its step window; it is given to pair_one
+    cdef int i
+    cdef double a, va = 0.0
+    for i in range(n):
+        a = c.v[3 * i] * c.v[3 * i] + c.v[3 * i + 1] * c.v[3 * i + 1] + c.v[3 * i + 2] * c.v[3 * i + 2]
+        if a > va:
+            va = a
+    return 0.5 * c.dt * (2.01 * sqrt(va) + 1.01 * fabs(c.le_U if c.le_on else 0.0))
+
+
 cdef inline double max_range(Ctx* c) noexcept nogil:
     # Largest interaction range over the species table (pair_far's margin); 1e300 (no early
     # out) if a range is negative or not finite.
@@ -173,7 +211,9 @@ cdef inline double max_range(Ctx* c) noexcept nogil:
             return 1e300
         if v > m:
             m = v
-    return m
+    # a candidate out of contact whose step window reaches into it still gets its share of
+    # the normal impulse (laws.pxd normal_force): it is not far
+    return m + c.edge_reach
 
 
 cdef inline bint pair_far(Ctx* c, int k, int i, int j, double maxr) noexcept nogil:
@@ -1661,6 +1701,7 @@ cdef class Engine:
         c.hs = self.hsize
         for a in range(NLAY):
             c.lay[a] = self.lay[a]
+        c.lay[LAY_PRED] = 1 if pred else 0  # laws (issue 4): edge-resolved normal impulse, laws.pxd normal_force
         for a in range(3):
             c.L[a] = self.L[a]
         c.anyper = self.per[0] or self.per[1] or self.per[2]
@@ -1673,6 +1714,9 @@ cdef class Engine:
         c.record = record
         c.pred = pred
         c.dt = dt_hist
+        c.edge_reach = edge_reach(c, n) if (pred and dt_hist > 0.0) else 0.0
+        c.rows = 1 if self.threads > 0 else 0
+        law_needs(c, pred)
         c.prec = &self.prec[0, 0] if record & CG_REC_FULL else NULL
         c.pgeo = &self.pgeo[0, 0] if record & CG_REC_FULL else NULL
         c.pact = &self.pact[0] if record else NULL
@@ -1761,8 +1805,10 @@ cdef class Engine:
                         for a in range(3):
                             f[3 * i + a] += buf[a]
                             f[3 * q + a] -= buf[a]
-                            t[3 * i + a] += buf[3 + a]
-                            t[3 * q + a] += buf[6 + a]
+                        if c.spin:
+                            for a in range(3):
+                                t[3 * i + a] += buf[3 + a]
+                                t[3 * q + a] += buf[6 + a]
             else:
                 nfar = P
                 for k in range(P):
@@ -1773,8 +1819,10 @@ cdef class Engine:
                         for a in range(3):
                             f[3 * i + a] += buf[a]
                             f[3 * q + a] -= buf[a]
-                            t[3 * i + a] += buf[3 + a]
-                            t[3 * q + a] += buf[6 + a]
+                        if c.spin:
+                            for a in range(3):
+                                t[3 * i + a] += buf[3 + a]
+                                t[3 * q + a] += buf[6 + a]
             self.far_fraction = nfar / <double> P if P > 0 else 0.0
             for q in range(Q):
                 if wall_one(&c, q, buf):
@@ -1886,6 +1934,51 @@ cdef class Engine:
     # ---- end CG export (cgrun helper)
 
 
+cdef inline double pair_edge(Ctx* c, int k, int i, int j, const double* d, double dist2,
+                             double rsum, const double* prm, double* hist,
+                             double* nrm) noexcept nogil:
+    # laws (issue 4): a candidate out of contact (and out of range) that left the contact
+    # within the first half of its step window: its share of the normal impulse (laws.pxd
+    # normal_force), history read (Luding's plastic state) but not written; the caller drops
+    # the history
+    cdef double dist = sqrt(dist2), m, vn = 0.0, imi, imj, meff
+    cdef int a, ig
+    m = 1.0 / dist
+    for a in range(3):
+        nrm[a] = d[a] * m
+        vn += (c.v[3 * i + a] - c.v[3 * j + a]) * nrm[a]
+    if c.le_on and c.anyper:
+        ig = c.img[3 * k + c.le_g]
+        if ig != 0:
+            vn += ig * c.le_U * nrm[c.le_f]
+    imi = 0.0 if c.fixed[i] else c.im[i]
+    imj = 0.0 if c.fixed[j] else c.im[j]
+    meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
+    return normal_force(c.law + (c.sp[i] * c.S + c.sp[j]) * NLAW, prm, hist, c.lay,
+                        rsum - dist, -vn, -vn, c.r[i] * c.r[j] / rsum, meff, c.dt, NULL)
+
+
+cdef inline void pair_edge_record(Ctx* c, int k, int i, double fn, const double* nrm,
+                                  double delta, const double* out) noexcept nogil:
+    # records of an edge-window force (full and/or light records, see _fill_ctx)
+    cdef int a
+    cdef double ai = c.r[i] - 0.5 * delta
+    cdef double* rec
+    c.pact[k] = 1
+    if c.record & CG_REC_FULL:
+        rec = c.prec + k * NREC
+        for a in range(NREC):
+            rec[a] = 0.0
+        rec[R_FN] = fn
+        for a in range(3):
+            c.pgeo[7 * k + a] = nrm[a]
+            c.pgeo[7 * k + 3 + a] = c.x[3 * i + a] - ai * nrm[a]
+        c.pgeo[7 * k + 6] = delta
+    if c.record & CG_REC_LIGHT:
+        for a in range(3):
+            c.pfl[3 * k + a] = out[a]
+
+
 cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     """One candidate pair: 0 if not interacting (out zeroed), else 1 with out = force on i
     (3), torque on i (3), torque on j (3)."""
@@ -1906,6 +1999,7 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     cdef double* r = c.r
     cdef double* hist
     cdef const double* prm
+    cdef const int* lw
     cdef double* rec = NULL
     cdef double dist2, dist, delta, rsum, reach, ai, aj, reff, meff, imi, imj, fn, m, rmin
     cdef int ig
@@ -1920,21 +2014,37 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
             ig = c.img[3 * k + c.le_g]
             if ig != 0:
                 d[c.le_f] += ig * c.le_s
-    si = c.sp[i]
-    sj = c.sp[j]
+    if c.S == 1:
+        si = 0
+        sj = 0
+    else:
+        si = c.sp[i]
+        sj = c.sp[j]
     prm = c.par + (si * c.S + sj) * NPARAM
     rsum = r[i] + r[j]
     reach = rsum + prm[P_RANGE]
     dist2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
     hist = c.phist + k * c.hstride
     if dist2 >= reach * reach:
+        fn = 0.0
+        if c.edge_reach > 0.0 and dist2 < (rsum + c.edge_reach) * (rsum + c.edge_reach):
+            fn = pair_edge(c, k, i, j, d, dist2, rsum, prm, hist, nrm)
         for a in range(c.hs):
             hist[a] = 0.0
+        if fn == 0.0:
+            if c.record:
+                c.pact[k] = 0
+            if c.rows:
+                for a in range(9):
+                    out[a] = 0.0
+            return 0
+        for a in range(3):
+            out[a] = fn * nrm[a]
+            out[3 + a] = 0.0
+            out[6 + a] = 0.0
         if c.record:
-            c.pact[k] = 0
-        for a in range(9):
-            out[a] = 0.0
-        return 0
+            pair_edge_record(c, k, i, fn, nrm, rsum - sqrt(dist2), out)
+        return 1
     dist = sqrt(dist2)
     delta = rsum - dist
     rmin = r[i] if r[i] < r[j] else r[j]
@@ -1949,41 +2059,65 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
     nrm[2] = d[2] * m
     ai = r[i] - 0.5 * delta
     aj = r[j] - 0.5 * delta
-    # contact-point velocities: v_i + w_i x (-ai n) - (v_j + w_j x (aj n))
-    cross3(&w[3 * i], nrm, tmp)
-    cross3(&w[3 * j], nrm, tmp2)
-    for a in range(3):
-        vrel[a] = v[3 * i + a] - v[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
-        wrel[a] = w[3 * i + a] - w[3 * j + a]
-    if c.pred:
-        cross3(&c.wd[3 * i], nrm, tmp)
-        cross3(&c.wd[3 * j], nrm, tmp2)
+    lw = c.law + (si * c.S + sj) * NLAW
+    if lw[L_TANGENTIAL] == 0 and lw[L_ROLLING] == 0 and lw[L_TORSION] == 0:
+        # normal force only: it needs the normal relative velocity, which is the centres'
+        # (w x n is normal to n), so the spins are not read
         for a in range(3):
-            vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
-            wreld[a] = c.wd[3 * i + a] - c.wd[3 * j + a]
+            vrel[a] = v[3 * i + a] - v[3 * j + a]
+            wrel[a] = 0.0
+        if c.pred:
+            for a in range(3):
+                vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a]
+                wreld[a] = 0.0
     else:
+        # contact-point velocities: v_i + w_i x (-ai n) - (v_j + w_j x (aj n))
+        cross3(&w[3 * i], nrm, tmp)
+        cross3(&w[3 * j], nrm, tmp2)
         for a in range(3):
-            vreld[a] = vrel[a]
-            wreld[a] = wrel[a]
+            vrel[a] = v[3 * i + a] - v[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
+            wrel[a] = w[3 * i + a] - w[3 * j + a]
+        if c.pred:
+            cross3(&c.wd[3 * i], nrm, tmp)
+            cross3(&c.wd[3 * j], nrm, tmp2)
+            for a in range(3):
+                vreld[a] = c.vd[3 * i + a] - c.vd[3 * j + a] - ai * tmp[a] - aj * tmp2[a]
+                wreld[a] = c.wd[3 * i + a] - c.wd[3 * j + a]
     if c.le_on and c.anyper:
         ig = c.img[3 * k + c.le_g]
         if ig != 0:
             # the image across the gradient boundary moves with -image[g] U along flow
             vrel[c.le_f] += ig * c.le_U
-            vreld[c.le_f] += ig * c.le_U
-    reff = r[i] * r[j] / rsum
-    imi = 0.0 if c.fixed[i] else c.im[i]
-    imj = 0.0 if c.fixed[j] else c.im[j]
-    meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
+            if c.pred:
+                vreld[c.le_f] += ig * c.le_U
+    if c.need_rm:
+        reff = r[i] * r[j] / rsum
+        imi = 0.0 if c.fixed[i] else c.im[i]
+        imj = 0.0 if c.fixed[j] else c.im[j]
+        meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
+    else:
+        reff = 0.0          # not read by this scene's law parts
+        meff = 0.0
     if c.record & CG_REC_FULL:
         rec = c.prec + k * NREC
-    fn = contact_force(c.law + (si * c.S + sj) * NLAW, prm, hist, c.lay, nrm, delta, vrel,
-                       wrel, vreld, wreld, reff, meff, c.dt, ft, trt, rec)
-    cross3(nrm, ft, tmp)
-    for a in range(3):
-        out[a] = fn * nrm[a] + ft[a]
-        out[3 + a] = -ai * tmp[a] + trt[a]
-        out[6 + a] = -aj * tmp[a] - trt[a]
+    # plain velocity Verlet: the dashpot velocities are the half-step ones, the same buffers
+    if c.pred:
+        fn = contact_force(lw, prm, hist, c.lay, nrm, delta, vrel,
+                           wrel, vreld, wreld, reff, meff, c.dt, ft, trt, rec)
+    else:
+        fn = contact_force(lw, prm, hist, c.lay, nrm, delta, vrel,
+                           wrel, vrel, wrel, reff, meff, c.dt, ft, trt, rec)
+    if c.spin:
+        cross3(nrm, ft, tmp)
+        for a in range(3):
+            out[a] = fn * nrm[a] + ft[a]
+            out[3 + a] = -ai * tmp[a] + trt[a]
+            out[6 + a] = -aj * tmp[a] - trt[a]
+    else:
+        for a in range(3):
+            out[a] = fn * nrm[a]
+            out[3 + a] = 0.0
+            out[6 + a] = 0.0
     if c.record:
         c.pact[k] = 1
         if c.record & CG_REC_FULL:
@@ -2031,13 +2165,55 @@ cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
                         nl, cpl, &wgt)
     delta = rp - dist
     if delta <= -prm[P_RANGE]:
+        fn = 0.0
+        if c.edge_reach > 0.0 and delta > -rp:
+            # laws (issue 4): out of contact, but the contact may have ended within the first
+            # half of the step window: its share of the normal impulse (laws.pxd
+            # normal_force), from the relative normal velocity in the wall frame (the contact
+            # point's velocity on the moving or turning wall)
+            matvec3(R, nl, nrm)
+            ai = rp - 0.5 * delta
+            for a in range(3):
+                rc[a] = c.x[3 * p + a] - ai * nrm[a] - wp[a]
+            cross3(c.wang + 3 * k, rc, vw)
+            imi = 0.0
+            for a in range(3):
+                imi += (c.v[3 * p + a] - c.wvel[3 * k + a] - vw[a]) * nrm[a]
+            fn = normal_force(c.law + (si * c.S + c.wsp[k]) * NLAW, prm, hist, c.lay, delta,
+                              -imi, -imi, rp, 1.0 / c.im[p] if (c.im[p] > 0.0 and not c.fixed[p]) else 1e300,
+                              c.dt, NULL) * wgt
         for a in range(c.hs):
             hist[a] = 0.0
+        if fn == 0.0:
+            if c.record:
+                c.qact[q] = 0
+            if c.rows:
+                for a in range(9):
+                    out[a] = 0.0
+            return 0
+        for a in range(3):
+            fvec[a] = fn * nrm[a]
+            out[a] = fvec[a]
+            out[3 + a] = 0.0
+        cross3(rc, fvec, tmp)
+        for a in range(3):
+            out[6 + a] = -tmp[a]
         if c.record:
-            c.qact[q] = 0
-        for a in range(9):
-            out[a] = 0.0
-        return 0
+            c.qact[q] = 1
+            if c.record & CG_REC_FULL:
+                rec = c.qrec + q * NREC
+                for a in range(NREC):
+                    rec[a] = 0.0
+                rec[R_FN] = fn
+                for a in range(3):
+                    c.qgeo[7 * q + a] = nrm[a]
+                    c.qgeo[7 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
+                c.qgeo[7 * q + 6] = delta
+            if c.record & CG_REC_LIGHT:
+                for a in range(3):
+                    c.qfl[6 * q + a] = out[a]
+                    c.qfl[6 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
+        return 1
     if delta > c.maxov * rp and c.error == 0:
         c.error = ERR_OVERLAP
         c.err_i = p
