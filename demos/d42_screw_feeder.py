@@ -190,6 +190,18 @@ def run(p, out=None, quiet=True):
     sim.run(time=p["settle"], progress=False)
     torque = []
     sim.every(lambda s: torque.append((s.time, float(screw.torque @ screw.axis))), every=0.01)
+    # the mass flow rate along the tube from the momentum of the beads inside it:
+    # q = sum(m v_x) / L over the tube (the coarse-grained flux averaged over the tube's
+    # length) - the same mean as the outlet's count in a steady flow, but it sees every bead in
+    # the tube at every sample instead of the few that leave within the window
+    flux = []
+    x0, x1 = p["XF"], p["XF"] + p["LT"]
+
+    def tube_flux(s):
+        x, v, m = s.particles.position[:, 0], s.particles.velocity[:, 0], s.particles.mass
+        inside = (x > x0) & (x < x1)
+        flux.append((s.time, float(np.dot(m[inside], v[inside])) / (x1 - x0)))
+    sim.every(tube_flux, every=0.0025)
     rows = []
     for k, f in enumerate(p["rates"]):
         omega = -2 * math.pi * f                              # pushes toward +x (see d32)
@@ -201,15 +213,18 @@ def run(p, out=None, quiet=True):
         t1 = sim.time
         q = outlet.mass_flow_rate(t1 - tm, t1)
         tq = [v for t, v in torque if t >= t1 - tm]
+        qt = [v for t, v in flux if t >= t1 - tm]
         rows.append({"f": f, "omega": omega, "t0": t0, "t1": t1, "t_measure": tm, "rate": q,
                      "rate_in": inlet.net_rate(t1 - tm, t1),
+                     "rate_tube": float(np.mean(qt)) if qt else float("nan"),
                      "ideal": ideal_rate(p, f), "efficiency": q / ideal_rate(p, f),
                      "torque": float(np.mean(tq)) if tq else float("nan"),
                      "n": int(sim.particles.n)})
         if not quiet:
             r = rows[-1]
             print(f"f = {f:.1f} rev/s: mass flow {q * 1e3:7.2f} g/s (into the tube "
-                  f"{r['rate_in'] * 1e3:.2f} g/s; plug flow "
+                  f"{r['rate_in'] * 1e3:.2f} g/s; along it {r['rate_tube'] * 1e3:.2f} g/s; "
+                  f"plug flow "
                   f"{r['ideal'] * 1e3:.2f} g/s, efficiency {r['efficiency']:.2f}), torque of "
                   f"the beads on the screw {r['torque'] * 1e3:.2f} mN m, {r['n']} beads",
                   flush=True)
