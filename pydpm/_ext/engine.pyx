@@ -1958,22 +1958,28 @@ cdef inline double pair_edge(Ctx* c, int k, int i, int j, const double* d, doubl
                         rsum - dist, -vn, -vn, c.r[i] * c.r[j] / rsum, meff, c.dt, NULL)
 
 
+cdef inline void edge_full_record(double* rec, double* geo, double fn, const double* nrm,
+                                  const double* xp, double ai, double delta) noexcept nogil:
+    # full record row of an edge-window force (normal force only): rec, and geo = normal,
+    # contact point (xp - ai n), overlap
+    cdef int a
+    for a in range(NREC):
+        rec[a] = 0.0
+    rec[R_FN] = fn
+    for a in range(3):
+        geo[a] = nrm[a]
+        geo[3 + a] = xp[a] - ai * nrm[a]
+    geo[6] = delta
+
+
 cdef inline void pair_edge_record(Ctx* c, int k, int i, double fn, const double* nrm,
                                   double delta, const double* out) noexcept nogil:
     # records of an edge-window force (full and/or light records, see _fill_ctx)
     cdef int a
-    cdef double ai = c.r[i] - 0.5 * delta
-    cdef double* rec
     c.pact[k] = 1
     if c.record & CG_REC_FULL:
-        rec = c.prec + k * NREC
-        for a in range(NREC):
-            rec[a] = 0.0
-        rec[R_FN] = fn
-        for a in range(3):
-            c.pgeo[7 * k + a] = nrm[a]
-            c.pgeo[7 * k + 3 + a] = c.x[3 * i + a] - ai * nrm[a]
-        c.pgeo[7 * k + 6] = delta
+        edge_full_record(c.prec + k * NREC, c.pgeo + 7 * k, fn, nrm, c.x + 3 * i,
+                         c.r[i] - 0.5 * delta, delta)
     if c.record & CG_REC_LIGHT:
         for a in range(3):
             c.pfl[3 * k + a] = out[a]
@@ -2201,14 +2207,8 @@ cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
         if c.record:
             c.qact[q] = 1
             if c.record & CG_REC_FULL:
-                rec = c.qrec + q * NREC
-                for a in range(NREC):
-                    rec[a] = 0.0
-                rec[R_FN] = fn
-                for a in range(3):
-                    c.qgeo[7 * q + a] = nrm[a]
-                    c.qgeo[7 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
-                c.qgeo[7 * q + 6] = delta
+                edge_full_record(c.qrec + q * NREC, c.qgeo + 7 * q, fn, nrm, c.x + 3 * p, ai,
+                                 delta)
             if c.record & CG_REC_LIGHT:
                 for a in range(3):
                     c.qfl[6 * q + a] = out[a]
