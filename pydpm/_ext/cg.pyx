@@ -293,6 +293,39 @@ def point_sum(const double[:, ::1] pos, const double[:, ::1] val, const int[::1]
                 more = next_row(d, idx, lo, hi)
 
 
+cdef inline bint row_clip(int d, const double* u, const double* dh, const double* Pe,
+                          double AA, double c2, double xl, double gmin_l, double gh_l, int gn_l,
+                          int lo_l, int hi_l, int* i0, int* i1) noexcept nogil:
+    """Grid indices [i0, i1] (within [lo_l, hi_l]) of the row u + tau e_last that lie within
+    distance sqrt(c2) of a segment's line (unit direction dh; Pe = the part of e_last normal to
+    it, AA = |Pe|^2): distance^2 = AA tau^2 + 2 BB tau + CC. False if the row misses."""
+    cdef int k
+    cdef double ud = 0.0, BB = 0.0, CC = 0.0, p, disc
+    cdef bint ok = True
+    for k in range(d):
+        ud += u[k] * dh[k]
+    for k in range(d):
+        p = u[k] - ud * dh[k]
+        BB += p * Pe[k]
+        CC += p * p
+    i0[0] = lo_l
+    i1[0] = hi_l
+    if AA > 1e-12:
+        disc = BB * BB - AA * (CC - c2)
+        if disc <= 0.0:
+            return False
+        disc = sqrt(disc)
+        ok = index_range(xl + (-BB - disc) / AA, xl + (-BB + disc) / AA, 0.0, gmin_l, gh_l,
+                         gn_l, i0, i1)
+        if i0[0] < lo_l:
+            i0[0] = lo_l
+        if i1[0] > hi_l:
+            i1[0] = hi_l
+    elif CC >= c2:
+        return False
+    return ok
+
+
 def line_sum(const double[:, ::1] a, const double[:, ::1] b, const double[:, ::1] val,
              const int[::1] dims, const double[::1] gmin, const double[::1] gh, const int[::1] gn,
              int ftype, double cutoff, double width, double norm,
@@ -314,9 +347,8 @@ def line_sum(const double[:, ::1] a, const double[:, ::1] b, const double[:, ::1
     cdef double dh[3]
     cdef double u[3]
     cdef double g[3]
-    cdef double P0[3]
     cdef double Pe[3]
-    cdef double I, xmin, xmax, L, AA, BB, CC, disc, tlo, thi, ud, c2 = cutoff * cutoff
+    cdef double I, xmin, xmax, L, AA, c2 = cutoff * cutoff
     cdef bint ok, more
     with nogil:
         strides(d, gn, stride)
@@ -352,35 +384,8 @@ def line_sum(const double[:, ::1] a, const double[:, ::1] b, const double[:, ::1
                     u[k] = gmin[k] + idx[k] * gh[k] - xa[k]
                     base += idx[k] * stride[k]
                 u[last] = 0.0
-                # distance^2 of u + tau e from the segment's line: AA tau^2 + 2 BB tau + CC
-                ud = 0.0
-                for k in range(d):
-                    ud += u[k] * dh[k]
-                BB = 0.0
-                CC = 0.0
-                for k in range(d):
-                    P0[k] = u[k] - ud * dh[k]
-                    BB += P0[k] * Pe[k]
-                    CC += P0[k] * P0[k]
-                ok = True
-                i0 = lo[last]
-                i1 = hi[last]
-                if AA > 1e-12:
-                    disc = BB * BB - AA * (CC - c2)
-                    if disc <= 0.0:
-                        ok = False
-                    else:
-                        disc = sqrt(disc)
-                        tlo = (-BB - disc) / AA
-                        thi = (-BB + disc) / AA
-                        ok = index_range(xa[last] + tlo, xa[last] + thi, 0.0, gmin[last],
-                                         gh[last], gn[last], &i0, &i1)
-                        if i0 < lo[last]:
-                            i0 = lo[last]
-                        if i1 > hi[last]:
-                            i1 = hi[last]
-                elif CC >= c2:
-                    ok = False
+                ok = row_clip(d, u, dh, Pe, AA, c2, xa[last], gmin[last], gh[last],
+                              gn[last], lo[last], hi[last], &i0, &i1)
                 if ok:
                     for i in range(i0, i1 + 1):
                         u[last] = gmin[last] + i * gh[last] - xa[last]
@@ -702,9 +707,8 @@ cdef inline void line_item(int d, const double* xa, const double* xb, const doub
     cdef double dh[3]
     cdef double u[3]
     cdef double g[3]
-    cdef double P0[3]
     cdef double Pe[3]
-    cdef double I, xmin, xmax, L, AA, BB, CC, disc, tlo, thi, ud, c2 = c * c
+    cdef double I, xmin, xmax, L, AA, ud, c2 = c * c
     cdef int k, m, i, i0, i1, last = d - 1
     cdef Py_ssize_t gi, base
     cdef double* row
@@ -749,34 +753,8 @@ cdef inline void line_item(int d, const double* xa, const double* xb, const doub
             u[k] = grid_coord(gmin, gh, k, idx[k]) - xa[k]
             base += idx[k] * stride[k]
         u[last] = 0.0
-        ud = 0.0
-        for k in range(d):
-            ud += u[k] * dh[k]
-        BB = 0.0
-        CC = 0.0
-        for k in range(d):
-            P0[k] = u[k] - ud * dh[k]
-            BB += P0[k] * Pe[k]
-            CC += P0[k] * P0[k]
-        ok = True
-        i0 = lo[last]
-        i1 = hi[last]
-        if AA > 1e-12:
-            disc = BB * BB - AA * (CC - c2)
-            if disc <= 0.0:
-                ok = False
-            else:
-                disc = sqrt(disc)
-                tlo = (-BB - disc) / AA
-                thi = (-BB + disc) / AA
-                ok = index_range(xa[last] + tlo, xa[last] + thi, 0.0, gmin[last], gh[last],
-                                 gn[last], &i0, &i1)
-                if i0 < lo[last]:
-                    i0 = lo[last]
-                if i1 > hi[last]:
-                    i1 = hi[last]
-        elif CC >= c2:
-            ok = False
+        ok = row_clip(d, u, dh, Pe, AA, c2, xa[last], gmin[last], gh[last], gn[last],
+                      lo[last], hi[last], &i0, &i1)
         if ok:
             for i in range(i0, i1 + 1):
                 u[last] = grid_coord(gmin, gh, last, i) - xa[last]
