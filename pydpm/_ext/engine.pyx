@@ -569,7 +569,9 @@ cdef class Engine:
 
     def _le_wrap(self, xa):
         """A particle leaving through the top of the gradient axis comes back at the bottom,
-        shifted by -s along the flow axis and with -U flow velocity (and the reverse)."""
+        shifted by -s along the flow axis and with -U flow velocity (and the reverse). The
+        predicted velocities (the dashpots' vd, read by the forces that follow this rebuild)
+        shift with v, so the forces do not depend on the step at which a particle is wrapped."""
         f, g = self.le_f, self.le_g
         va = np.asarray(self.v)[:self.n]
         k = np.floor((xa[:, g] - self.lo[g]) / self.L[g])
@@ -577,6 +579,8 @@ cdef class Engine:
             xa[:, g] -= k * self.L[g]
             xa[:, f] -= k * self.le_offset
             va[:, f] -= k * self.le_U
+            if self.vd.shape[0] >= self.n:
+                np.asarray(self.vd)[:self.n, f] -= k * self.le_U
 
     def _le_pairs(self, xa, reach, lo, hi, per):
         """Pairs with Lees-Edwards images: ghosts of the particles near the bottom of the
