@@ -83,3 +83,76 @@ def test_lees_edwards_needs_periodic_domain():
     sim = pydpm.Simulation(sp, domain=((0, 0, 0), (1, 1, 1)), periodic=(True, False, True))
     with pytest.raises(pydpm.ConfigurationError, match="periodic"):
         sim.set_lees_edwards(1.0)
+
+
+# ---------------------------------------------------------------- the dense shear cell (MPI)
+def _driver():
+    import os
+    import sys
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "mpi"))
+    import driver
+    return driver
+
+
+def _le_canonical(sim):
+    """Positions and velocities by id, wrapped into the box with the Lees-Edwards rule (a
+    particle below/above the gradient range moved by -/+ L_g, -/+ the offset along the flow
+    and -/+ U in flow velocity): the same state whether a rebuild wrapped it or not."""
+    e = sim.engine
+    lo, hi = sim.domain
+    L = hi - lo
+    o = np.argsort(sim.particles.id)
+    x = sim.particles.position[o] - lo
+    v = sim.particles.velocity[o].copy()
+    f, g = e.le_f, e.le_g
+    k = np.floor(x[:, g] / L[g])
+    x[:, g] -= k * L[g]
+    x[:, f] -= k * (e.le_offset % L[f])
+    v[:, f] -= k * e.le_U
+    x -= np.floor(x / L) * L
+    return x, v, L
+
+
+def _vd_fixed():
+    return _driver().le_wrap_shifts_dashpot_velocity()
+
+
+@pytest.mark.xfail(not _vd_fixed(), strict=True,
+                   reason="engine._le_wrap shifts v but not the dashpots' estimate vd: the force "
+                          "pass after a wrap inside a step sees a velocity off by U (fix asked "
+                          "of the engine)")
+def test_rebuild_schedule_does_not_change_the_shear_flow():
+    """A candidate-list rebuild forced at another step (as an MPI set-up after a restart does)
+    wraps particles across the sheared seam at other steps: the flow is the same to
+    round-off (400 spheres, 340 steps, particles crossing the seam throughout)."""
+    drv = _driver()
+    out = []
+    for extra in (False, True):
+        sim = drv.shear_cell(comm=False)
+        sim.run(steps=40, progress=False)
+        y = sim.particles.position[:, 1]
+        outside = int(((y < 0) | (y >= sim.domain[1][1])).sum())
+        if extra:
+            sim.engine.needs_rebuild = True
+        sim.run(steps=300, progress=False)
+        out.append(_le_canonical(sim))
+    assert outside > 0                       # the forced rebuild wraps someone
+    (xa, va, L), (xb, vb, _) = out
+    dx = xa - xb
+    dx -= np.round(dx / L) * L
+    assert np.abs(dx).max() < 1e-12 * L.max()
+    assert np.abs(va - vb).max() < 1e-9 * np.abs(va).max()
+
+
+def test_decomposition_never_cuts_the_flow_axis():
+    """The rank grid under Lees-Edwards: the cheapest factorisation that leaves the flow axis
+    whole (a box long in the flow direction would otherwise be cut across it)."""
+    from pydpm.parallel.mpi import choose_dims
+    assert choose_dims(2, (10.0, 1.0, 1.0), 3) == (2, 1, 1)
+    assert choose_dims(2, (10.0, 1.0, 0.5), 3, uncut=(0,)) == (1, 2, 1)
+    assert choose_dims(2, (10.0, 0.5, 1.0), 3, uncut=(0,)) == (1, 1, 2)
+    assert choose_dims(4, (10.0, 1.0, 1.0), 3, uncut=(0,)) == (1, 2, 2)
+    assert choose_dims(6, (10.0, 3.0, 1.0), 2, uncut=(0,)) == (1, 6, 1)
+    for k in (2, 3, 4, 6, 8, 12):
+        d = choose_dims(k, (5.0, 1.0, 2.0), 3, uncut=(0,))
+        assert d[0] == 1 and d[0] * d[1] * d[2] == k

@@ -83,11 +83,13 @@ def resolve_comm(comm):
     return comm if comm.Get_size() > 1 else None
 
 
-def choose_dims(k: int, extent, dim: int = 3):
+def choose_dims(k: int, extent, dim: int = 3, uncut=()):
     """Factor k ranks into (px, py, pz) with the smallest total cut area for a box of the
-    given extents (2D: pz = 1)."""
+    given extents (2D: pz = 1), never cutting the axes in `uncut` (the flow axis of a
+    Lees-Edwards boundary)."""
     ext = np.maximum(np.asarray(extent, float), 1e-300)
     best, best_cost = None, np.inf
+    uncut = tuple(int(a) for a in uncut)
     for px in range(1, k + 1):
         if k % px:
             continue
@@ -98,6 +100,8 @@ def choose_dims(k: int, extent, dim: int = 3):
             if dim == 2 and pz != 1:
                 continue
             d = (px, py, pz)
+            if any(d[a] != 1 for a in uncut):
+                continue
             area = [ext[1] * ext[2], ext[0] * ext[2], ext[0] * ext[1]]
             cost = sum((d[a] - 1) * area[a] for a in range(3))
             if cost < best_cost - 1e-12 * abs(best_cost if np.isfinite(best_cost) else 1):
@@ -128,8 +132,11 @@ class Decomposition:
                 self.box_hi[r, a] = edges[c[a] + 1]
 
     @classmethod
-    def from_positions(cls, size, x, lo, hi, periodic, dim):
-        dims = choose_dims(size, np.asarray(hi) - np.asarray(lo), dim)
+    def from_positions(cls, size, x, lo, hi, periodic, dim, dims=None, uncut=()):
+        """Cuts at quantiles of the positions x (wrapped); dims: the rank grid (default:
+        choose_dims, never cutting the axes in `uncut`)."""
+        if dims is None:
+            dims = choose_dims(size, np.asarray(hi) - np.asarray(lo), dim, uncut)
         cuts = []
         for a in range(3):
             if dims[a] == 1:
@@ -226,6 +233,8 @@ class Parallel:
         self.migrated = 0
         self._fast_ok = False            # the incremental exchange needs a previous one
         self._walls_summed = False       # run_block's last reduction summed the wall forces
+        self.user_dims = None            # rank grid forced by set_dims (None: chosen)
+        self.le_crossings = 0            # owned particles moved across the sheared seam
 
     # ------------------------------------------------------------------ small collectives
     def allreduce(self, value, op="sum"):
@@ -344,28 +353,86 @@ class Parallel:
         p._version += 1
 
     # ------------------------------------------------------------------ set-up and exchange
+    def set_dims(self, dims):
+        """Force the rank grid (px, py, pz) of the decomposition (before the first run; the
+        default is chosen from the box, see choose_dims). px * py * pz must be the number of
+        ranks; pz = 1 in 2D; a Lees-Edwards flow axis cannot be cut (checked at the first
+        run). Returns self."""
+        from ..errors import ConfigurationError
+        if self.active:
+            raise ConfigurationError("set_dims: the decomposition is fixed after the first run")
+        try:
+            d = tuple(int(v) for v in dims)
+        except (TypeError, ValueError):
+            raise ConfigurationError(f"dims: expected 3 positive integers, got {dims!r}") \
+                from None
+        if len(d) != 3 or min(d) < 1 or int(np.prod(d)) != self.size:
+            raise ConfigurationError(f"dims: expected 3 positive integers with product "
+                                     f"{self.size} (the number of ranks), got {dims!r}")
+        self.user_dims = d
+        return self
+
+    def _dims_for(self, sim):
+        """The forced rank grid (validated against the scene) or None; and the axes that
+        must not be cut."""
+        from ..errors import ConfigurationError
+        uncut = ()
+        if sim.lees_edwards is not None:
+            uncut = (int(sim.lees_edwards[1]),)
+        d = self.user_dims
+        if d is None:
+            return None, uncut
+        if sim.dim == 2 and d[2] != 1:
+            raise ConfigurationError(f"dims: a 2D simulation cannot be cut along z, got {d}")
+        for a in uncut:
+            if d[a] != 1:
+                raise ConfigurationError(
+                    f"dims: the Lees-Edwards flow axis {a} cannot be cut (its sheared images "
+                    f"move along it); got {d}, allowed: dims[{a}] = 1 (cut the gradient and/or "
+                    f"vorticity axes)")
+        return d, uncut
+
     def setup(self):
         """First run: every rank holds the whole scene; cut the box and keep our part."""
         sim = self.sim
         p = sim.particles
         lo, hi = sim.bounding_box()
         per = np.asarray(sim.periodic, bool)
+        # ownership needs the gradient coordinate wrapped (the flow axis, where a Lees-Edwards
+        # crossing also shifts the particle, is never cut)
         x = self._wrapped(p.position.copy())
-        self.decomp = Decomposition.from_positions(self.size, x, lo, hi, per, sim.dim)
+        dims, uncut = self._dims_for(sim)
+        self.decomp = Decomposition.from_positions(self.size, x, lo, hi, per, sim.dim,
+                                                   dims=dims, uncut=uncut)
         next_id = int(self.allreduce(p._next_id, "max"))
         p._next_id = next_id
         # every rank holds the whole scene: keep our part (history stays keyed in the engine)
         self.nghost = 0
-        if sim.lees_edwards is not None:
-            from ..errors import ConfigurationError
-            raise ConfigurationError("Lees-Edwards boundaries are not supported under MPI yet; "
-                                     "run serially or with threads")
         self.n_global = p.n
         p._reduce = self.allreduce          # particle sums (energies, mass) over all ranks
         self._compact(np.flatnonzero(self.decomp.owner(x) == self.rank))
         self.active = True
         self.dirty = True
         self._fast_ok = False
+
+    def _le_wrap(self):
+        """Lees-Edwards: move the particles that left through a gradient face to the other
+        side, shifted by -/+ the offset along the flow axis and with -/+ U flow velocity,
+        exactly as the engine's rebuild does (its own wrap, after the offset is wrapped into
+        [0, L_f) by the engine's formula), so that ownership follows the wrapped position.
+        Every rank holds the same offset (it advances by U dt each step everywhere and is
+        wrapped at the same rebuilds). Rows [0, engine.n) (owned and old ghosts; a ghost's
+        wrap is harmless, ghosts are re-sent)."""
+        sim, e = self.sim, self.sim.engine
+        if sim.lees_edwards is None or not e.le_on or sim.domain is None or e.n == 0:
+            return
+        lo, hi = sim.domain
+        Lf = float(hi[e.le_f] - lo[e.le_f])
+        e.le_offset -= np.floor(e.le_offset / Lf) * Lf
+        x = np.asarray(sim.particles.buffers["position"])[:e.n]
+        y = x[:sim.particles.n, e.le_g]
+        self.le_crossings += int(np.count_nonzero((y < lo[e.le_g]) | (y >= hi[e.le_g])))
+        e._le_wrap(x)
 
     def _wrapped(self, x):
         sim = self.sim
@@ -480,7 +547,9 @@ class Parallel:
         b = p.buffers
         hs = max(e.hsize, 0)
         g = self._geom
-        # 1. wrap, owners, emigrants (sorted by destination), their history rows
+        # 1. wrap (Lees-Edwards first), owners, emigrants (sorted by destination), their
+        # history rows
+        self._le_wrap()
         owner = np.empty(n_old, np.int64)
         X.classify(b["position"], n_old, g["lo"], g["hi"], g["per"], g["cutv"], g["coff"],
                    g["dims"], me, owner)
@@ -672,7 +741,9 @@ class Parallel:
             pk, ph = np.zeros(0, np.int64), np.zeros((0, hs))
             qk, qh = np.zeros(0, np.int64), np.zeros((0, hs))
         hs = ph.shape[1] if ph.ndim == 2 else 0
-        # 2. wrap and find the particles that left our cell
+        # 2. wrap (Lees-Edwards first) and find the particles that left our cell
+        sim._bind()                          # engine rows = the owned particles
+        self._le_wrap()
         x = p.position
         x[:] = self._wrapped(x)
         owner = D.owner(x) if nown else np.zeros(0, np.int64)
@@ -812,6 +883,15 @@ class Parallel:
         self.refresh_seconds += self._tick("refresh_sync", t0) - t0
         return flags
 
+    def sync_ghosts(self):
+        """Collective: the ghosts' rows get their owners' current state. Needed before a
+        force evaluation outside the step loop (recorded contacts for output, forces after a
+        change): a step ends with the last half kick, which every rank applies to its ghosts
+        with its part of their forces only; the step loop overwrites them after the next
+        drift, a force pass between runs must not see them."""
+        if self.active and not self.dirty:
+            self.refresh_ghosts(False, 0)
+
     # ------------------------------------------------------------------ the loop
     def run_block(self, nsteps, record):
         """nsteps steps in lockstep with the other ranks; returns the steps done."""
@@ -823,6 +903,8 @@ class Parallel:
         self._tick("block_start", t0)
         if go:
             self.exchange()
+        elif not e.forces_valid:
+            self.sync_ghosts()
         if not e.forces_valid:
             e.compute_forces(record=False)
         done = 0
@@ -887,6 +969,7 @@ class Parallel:
         c = sim.engine.contacts() if sim.engine.recorded else None
         if c is None:
             sim._prepare()
+            self.sync_ghosts()
             sim.engine.compute_forces(record=True)
             self._walls_summed = False
             self.sum_walls()

@@ -4,8 +4,10 @@
 
 Scenes: ``box`` (1,500 frictional spheres settling between six walls), ``periodic`` (a
 periodic-in-x-and-y bed on a floor, the box long in x so that the ranks cut along the seam
-axis), ``flow`` (spheres inserted from above and deleted at the floor). Writes the final
-state of all particles (in id order) and a few counters to OUT.npz (rank 0).
+axis), ``flow`` (spheres inserted from above and deleted at the floor), ``shear`` (a dense
+Lees-Edwards shear cell of 400 frictional spheres, flow x, gradient y, the particles of the
+first lattice layer close to the sheared seam). Writes the final state of all particles (in
+id order), the contacts and a few counters to OUT.npz (rank 0).
 """
 import argparse
 import faulthandler
@@ -71,9 +73,70 @@ def build(scene, comm=None):
             every_steps=50))
         sim.boundaries.append(boundaries.DeletionBoundary(point=(0, 0, 0.007),
                                                           normal=(0, 0, -1), every_steps=50))
+    elif scene == "shear":
+        sim = shear_cell(comm)
     else:
         raise SystemExit(f"unknown scene {scene}")
     return sim
+
+
+SHEAR_CELLS = (5, 5, 4)        # FCC cells along x (flow), y (gradient), z (vorticity)
+SHEAR_U = 1.0                  # velocity jump across the box (m/s)
+
+
+def shear_cell(comm=None, seed=7):
+    """Lees-Edwards simple shear: 400 spheres on a jittered FCC lattice (solid fraction
+    ~0.5) in a periodic box 7.25 x 7.25 x 5.8 mm, the images above y = L_y moving with
+    U = 1 m/s along x; velocities on the mean profile plus 0.2 U of noise. The lattice starts
+    0.02 cells above every face, so that its first layer crosses the sheared seam at once."""
+    R = 0.5e-3
+    sp = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(), tangential=laws.SlidingFriction())
+    g = sp.add("g", density=2000.0)
+    sp["g", "g"] = laws.LinearViscoelastic.from_collision(tc=2e-4, e=0.7, mass=g.mass(R)) \
+        | {"mu": 0.4}
+    a = 2.9 * R
+    L = a * np.asarray(SHEAR_CELLS, float)
+    sim = pydpm.Simulation(sp, gravity=(0, 0, 0), domain=(np.zeros(3), L),
+                           periodic=(True, True, True), comm=comm, name="shear")
+    rate = SHEAR_U / L[1]
+    sim.set_lees_edwards(rate, flow_axis=0, gradient_axis=1)
+    rng = np.random.default_rng(seed)
+    base = np.array([(0, 0, 0), (.5, .5, 0), (.5, 0, .5), (0, .5, .5)])
+    c = np.stack(np.meshgrid(*[np.arange(k) for k in SHEAR_CELLS], indexing="ij"),
+                 -1).reshape(-1, 1, 3)
+    x = ((c + base[None]) * a).reshape(-1, 3) + 0.02 * a
+    x += rng.uniform(-0.01 * a, 0.01 * a, x.shape)
+    r = rng.uniform(0.85 * R, R, len(x))
+    v = rng.normal(0, 0.2 * SHEAR_U, x.shape)
+    v[:, 0] += rate * (x[:, 1] - L[1] / 2)
+    sim.particles.add_many(x, r, velocity=v, species="g")
+    return sim
+
+
+def le_wrap_shifts_dashpot_velocity():
+    """True if the engine's Lees-Edwards wrap (at a rebuild inside a step) shifts the dashpots'
+    velocity estimate vd along with v. With the shift, the step at which a particle is
+    wrapped across the sheared seam does not matter (round-off); without it, the force pass
+    right after the wrap sees a relative velocity off by U for that particle's pairs, so a
+    rebuild at another step (an MPI set-up after a restart) changes the trajectory."""
+    sp = pydpm.SpeciesMatrix()
+    sp.add("g", 2000.0)
+    sp["g", "g"] = {"stiffness": 10.0}
+    L = 0.01
+    sim = pydpm.Simulation(sp, gravity=(0, 0, 0), domain=((0, 0, 0), (L, L, L)),
+                           periodic=(True, True, True), dt=1e-5, comm=False)
+    sim.set_lees_edwards(10.0, 0, 1)
+    sim.particles.add((0.005, L - 1e-5, 0.005), 0.5e-3, velocity=(0.0, 2.0, 0.0), species="g")
+    sim.run(steps=1, progress=False)
+    e = sim.engine
+    e.half_step()                   # crosses y = L
+    e.needs_rebuild = True          # a rebuild inside the step, as the Verlet rule triggers it
+    e.finish_step()
+    vd, _ = e.predicted_velocities()
+    v = sim.particles.velocity
+    if not (sim.particles.position[0, 1] < 0.5 * L and abs(v[0, 0] + 0.1) < 1e-12):
+        raise AssertionError("the probe particle was not wrapped across the sheared seam")
+    return bool(abs(vd[0, 0] - v[0, 0]) < 1e-12)
 
 
 def main(argv=None):
@@ -87,6 +150,9 @@ def main(argv=None):
     ap.add_argument("--serial", action="store_true", help="ignore mpirun (comm=False)")
     ap.add_argument("--flags-by-allreduce", action="store_true",
                     help="step flags by an all-reduce (the many-ranks path) on any rank count")
+    ap.add_argument("--dims", help="force the rank grid, e.g. 1,1,2")
+    ap.add_argument("--profile-every", type=int, default=0,
+                    help="sample (y, v_x) of all particles every this many steps")
     a = ap.parse_args(argv)
     if a.flags_by_allreduce:
         import pydpm.parallel.mpi as M
@@ -96,6 +162,15 @@ def main(argv=None):
         sim = io.load_restart(a.restart_in)
     else:
         sim = build(a.scene, comm)
+    if a.dims and sim.parallel is not None:
+        sim.parallel.set_dims([int(v) for v in a.dims.split(",")])
+    prof = []
+    if a.profile_every:
+        def sample(s):
+            snap = s.snapshot(contacts=False)
+            if snap is not None:
+                prof.append(np.c_[snap.particles.position[:, 1], snap.particles.velocity[:, 0]])
+        sim.every(sample, every_steps=a.profile_every)
     sim.run(steps=a.steps, progress=False)
     if a.restart_out:
         io.save_restart(sim, a.restart_out)
@@ -111,9 +186,22 @@ def main(argv=None):
     if par is not None:
         extra["fast_exchanges"] = np.float64(par.fast_exchanges)
         extra["migrated"] = par.allreduce(float(par.migrated))
+        extra["le_crossings"] = par.allreduce(float(par.le_crossings))
+        extra["dims"] = np.asarray(par.decomp.dims)
     if rank == 0:
         P = s.particles
         o = np.argsort(P.id)                 # serial snapshots are in index order
+        C = s.contacts
+        ci, cj = P.id[C.i], np.where(C.j >= 0, P.id[np.maximum(C.j, 0)], C.j)
+        co = np.lexsort((cj, ci))
+        extra.update(contact_i=ci[co], contact_j=cj[co], contact_force=C.force[co],
+                     contact_tangential_overlap=C.tangential_overlap[co],
+                     contact_normal=C.normal[co])
+        if prof:
+            extra["profile"] = np.concatenate(prof)
+        if sim.lees_edwards is not None:
+            extra["le_offset"] = np.float64(sim.engine.le_offset)
+            extra["le_U"] = np.float64(sim.engine.le_U)
         np.savez(a.out, id=P.id[o], position=P.position[o], velocity=P.velocity[o],
                  angular_velocity=P.angular_velocity[o], radius=P.radius[o], mass=P.mass[o],
                  n_contacts=len(s.contacts.i), kinetic=en["kinetic"], elastic=en["elastic"],
