@@ -204,3 +204,131 @@ def test_compiled_owner_and_ghost_selection_match_the_decomposition(periodic):
             c += cnt[r]
             if r != me:
                 assert len(want) > 0
+
+
+# ---------------------------------------------------------------- Lees-Edwards shear cell
+SHEAR_STEPS = 400
+
+
+def _le_state(d):
+    """Positions and velocities (by id) wrapped into the box with the Lees-Edwards rule (a
+    particle below/above the gradient range moved by -/+ L_g, -/+ the offset along the flow
+    and -/+ U in flow velocity), so that two runs compare whether or not a rebuild has
+    wrapped a particle yet. Flow x, gradient y (the driver's shear scene); box from 0."""
+    sys.path.insert(0, os.path.join(HERE, "mpi"))
+    import driver
+    L = 2.9 * 0.5e-3 * np.asarray(driver.SHEAR_CELLS, float)
+    x, v = d["position"].copy(), d["velocity"].copy()
+    k = np.floor(x[:, 1] / L[1])
+    x[:, 1] -= k * L[1]
+    x[:, 0] -= k * (float(d["le_offset"]) % L[0])
+    v[:, 0] -= k * float(d["le_U"])
+    x -= np.floor(x / L) * L
+    return x, v, L
+
+
+def assert_same_shear_state(a, b, rel):
+    np.testing.assert_array_equal(a["id"], b["id"])
+    assert float(b["le_offset"]) == pytest.approx(float(a["le_offset"]), rel=1e-12)
+    xa, va, L = _le_state(a)
+    xb, vb, _ = _le_state(b)
+    dx = xa - xb
+    dx -= np.round(dx / L) * L
+    assert np.abs(dx).max() <= rel * L.max(), f"position: {np.abs(dx).max():.2e} m"
+    for name, p, q in (("velocity", va, vb),
+                       ("angular_velocity", a["angular_velocity"], b["angular_velocity"])):
+        err = np.abs(p - q).max() / np.abs(p).max()
+        assert err <= rel, f"{name}: relative difference {err:.2e} > {rel:.0e}"
+    # the same contacts with the same tangential springs and forces
+    np.testing.assert_array_equal(a["contact_i"], b["contact_i"])
+    np.testing.assert_array_equal(a["contact_j"], b["contact_j"])
+    for k in ("contact_tangential_overlap", "contact_force"):
+        scale = np.abs(a[k]).max()
+        assert np.abs(a[k] - b[k]).max() <= rel * scale, k
+
+
+def _seam_contacts(d):
+    """Contacts between particles on opposite sides of the sheared seam (y far apart)."""
+    _, _, L = _le_state(d)
+    x, _, _ = _le_state(d)
+    i = np.searchsorted(d["id"], d["contact_i"])
+    j = np.searchsorted(d["id"], d["contact_j"])
+    return int((np.abs(x[i, 1] - x[j, 1]) > 0.5 * L[1]).sum())
+
+
+@pytest.fixture(scope="module")
+def shear_serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("shear") / "s.npz"
+    run(["shear", SHEAR_STEPS, out], 1)
+    return load(out)
+
+
+@pytest.mark.parametrize("dims,cut", [(None, (1, 2, 1)), ("1,1,2", (1, 1, 2))])
+def test_lees_edwards_two_ranks_match_serial(dims, cut, shear_serial, tmp_path):
+    """The dense Lees-Edwards shear cell (400 frictional spheres, solid fraction ~0.5,
+    U = 1 m/s, 400 steps) on two ranks cut along the gradient axis (chosen: the flow axis is
+    never cut) or forced along the vorticity axis: particle states, contacts and their
+    tangential springs as in serial to round-off (1e-9), with particles crossing the sheared
+    seam (and so, cut along the gradient, migrating across it), contacts across it, particle
+    count and mass conserved. The gradient-cut run also samples the mean velocity profile:
+    linear with the imposed shear rate."""
+    args = ["shear", SHEAR_STEPS, tmp_path / "p.npz"]
+    if dims:
+        args += ["--dims", dims]
+    else:
+        args += ["--profile-every", 20]
+    run(args, 2)
+    a, b = shear_serial, load(tmp_path / "p.npz")
+    assert tuple(b["dims"]) == cut
+    assert_same_shear_state(a, b, 1e-9)
+    assert len(b["id"]) == len(a["id"]) == 400
+    assert float(b["mass"].sum()) == pytest.approx(float(a["mass"].sum()), rel=1e-14)
+    assert int(b["fast_exchanges"]) >= 3
+    assert float(b["le_crossings"]) >= 10                 # crossings of the sheared seam
+    assert float(b["migrated"]) >= (float(b["le_crossings"]) if cut[1] == 2 else 1)
+    assert _seam_contacts(a) == _seam_contacts(b) >= 10
+    if not dims:
+        y, u = b["profile"][:, 0], b["profile"][:, 1]
+        Ly = _le_state(b)[2][1]
+        rate = float(b["le_U"]) / Ly
+        assert len(y) >= 20 * 400 and y.min() > -0.05 * Ly and y.max() < 1.05 * Ly
+        slope, icpt = np.polyfit(y, u, 1)
+        assert slope == pytest.approx(rate, rel=0.1)
+        bins = np.linspace(0.0, Ly, 6)
+        k = np.clip(np.digitize(y, bins) - 1, 0, 4)
+        means = np.array([u[k == m].mean() for m in range(5)])
+        resid = means - (slope * 0.5 * (bins[1:] + bins[:-1]) + icpt)
+        assert np.abs(resid).max() < 0.05 * float(b["le_U"])
+
+
+def test_lees_edwards_refuses_a_cut_along_the_flow_axis(tmp_path):
+    """Forcing the rank grid across the flow axis of a Lees-Edwards boundary is refused with
+    an error naming the parameter and what is allowed."""
+    cmd = ["mpirun", "--oversubscribe", "-n", "2", sys.executable, DRIVER, "shear", "10",
+           str(tmp_path / "p.npz"), "--dims", "2,1,1"]
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode != 0
+    assert "dims: the Lees-Edwards flow axis 0 cannot be cut" in r.stderr
+
+
+def _vd_fixed():
+    sys.path.insert(0, os.path.join(HERE, "mpi"))
+    import driver
+    return driver.le_wrap_shifts_dashpot_velocity()
+
+
+@pytest.mark.parametrize("first,second", [
+    (2, 1),
+    pytest.param(1, 2, marks=pytest.mark.xfail(
+        not _vd_fixed(), strict=True,
+        reason="the reading ranks rebuild at the restart point, wrapping particles across "
+               "the sheared seam at another step than serial; engine._le_wrap leaves the "
+               "dashpots' vd unshifted, so that changes the flow (fix asked of the engine)"))])
+def test_lees_edwards_restart_across_rank_counts(first, second, shear_serial, tmp_path):
+    """The shear cell's restart written after 200 steps by `first` ranks and continued for
+    200 steps on `second` ranks: the state of the uninterrupted serial run (offset, particle
+    states, contact springs across the seam) to round-off."""
+    half = SHEAR_STEPS // 2
+    run(["shear", half, tmp_path / "h.npz", "--restart-out", tmp_path / "r.h5"], first)
+    run(["shear", half, tmp_path / "e.npz", "--restart-in", tmp_path / "r.h5"], second)
+    assert_same_shear_state(shear_serial, load(tmp_path / "e.npz"), 1e-9)
