@@ -6,6 +6,17 @@ How it works (see ARCHITECTURE.md, "Parallel"):
   (the factorisation of the rank count with the smallest cut area); the cut positions along
   each axis are quantiles of the particle positions at the first run, so that every rank
   starts with about the same number of particles. A rank *owns* the particles in its cell.
+  ``sim.parallel.set_dims((px, py, pz))`` forces the grid before the first run.
+* **Lees-Edwards shear.** The flow axis is never cut (the grid is chosen among the
+  factorisations with one cell along it; a forced grid that cuts it is refused). Every cell
+  then spans the whole flow period, so a sheared image (shifted along the flow axis only)
+  is as near to a cell as the particle itself: ghosts are selected as without shear, and
+  every rank's engine images its owned particles and ghosts across the sheared seam with
+  the common offset (advanced by U dt each step and wrapped at the same rebuilds on every
+  rank), pairing them with the serial engine's image counts and velocity jump. At a
+  rebuild the engine's own Lees-Edwards wrap runs on the owned particles before their
+  owners are found, so a particle crossing the seam migrates with its shifted position and
+  flow velocity, history rows and all.
 * **Ghosts.** A rank also holds copies of the particles of other ranks that lie within
   ``band = 2 max(interaction radius) + skin`` of its cell (periodic seams included: ghosts
   keep their true wrapped coordinates and the local detector, which knows the global periodic
