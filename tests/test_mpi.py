@@ -332,3 +332,23 @@ def test_lees_edwards_restart_across_rank_counts(first, second, shear_serial, tm
     run(["shear", half, tmp_path / "h.npz", "--restart-out", tmp_path / "r.h5"], first)
     run(["shear", half, tmp_path / "e.npz", "--restart-in", tmp_path / "r.h5"], second)
     assert_same_shear_state(shear_serial, load(tmp_path / "e.npz"), 1e-9)
+
+
+def test_rebalancing_moves_the_cut_and_matches_serial(tmp_path):
+    """896 spheres thrown at the floor of a box cut along z crowd into the lower cell: at a
+    rebuild where the owned counts differ by more than 10 % from their mean the cut moves to
+    the new median (the full re-distribution carries everything across): particle count
+    conserved, counts balanced again, states as in serial to round-off."""
+    run(["fall", 800, tmp_path / "s.npz"], 1)
+    run(["fall", 800, tmp_path / "p.npz"], 2)
+    a, b = load(tmp_path / "s.npz"), load(tmp_path / "p.npz")
+    assert tuple(b["dims"]) == (1, 1, 2)
+    assert int(b["rebalances"]) >= 1
+    # the initial cut is the median of the lattice's heights, 14.7 mm; the particles fell
+    assert float(b["cuts"][0]) < 0.0135
+    assert float(b["imbalance"]) <= 0.1
+    assert len(a["id"]) == len(b["id"]) == 896
+    assert float(b["mass"].sum()) == pytest.approx(float(a["mass"].sum()), rel=1e-14)
+    assert int(b["fast_exchanges"]) >= 5
+    assert_same_state(a, b, 1e-9)
+    assert int(a["n_contacts"]) == int(b["n_contacts"]) > 20

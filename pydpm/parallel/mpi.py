@@ -181,6 +181,13 @@ class Decomposition:
         return {"dims": list(self.dims), "cuts": [c.tolist() for c in self.cuts]}
 
 
+def _imbalance(counts) -> float:
+    """max / mean - 1 of per-rank particle counts (0 for none)."""
+    c = np.asarray(counts, float)
+    m = c.mean() if len(c) else 0.0
+    return float(c.max() / m - 1.0) if m > 0 else 0.0
+
+
 def _abort_on_uncaught_exception(comm):
     """An uncaught exception on one rank aborts the whole job (the others would otherwise
     wait forever in the next collective call)."""
@@ -246,6 +253,12 @@ class Parallel:
         self._walls_summed = False       # run_block's last reduction summed the wall forces
         self.user_dims = None            # rank grid forced by set_dims (None: chosen)
         self.le_crossings = 0            # owned particles moved across the sheared seam
+        # re-balancing: new cuts at a rebuild when max(owned) / mean(owned) - 1 exceeds this
+        # (None or 0: never)
+        self.rebalance_tolerance = 0.1
+        self.rebalances = 0
+        self.counts = np.zeros(self.size, np.int64)      # owned per rank at the last exchange
+        self._imbalance_floor = 0.0
 
     # ------------------------------------------------------------------ small collectives
     def allreduce(self, value, op="sum"):
@@ -465,20 +478,94 @@ class Parallel:
         return 2.0 * rmax + float(sim.engine.skin) * (1.0 + 1e-9) + 1e-12 * (1.0 + rmax)
 
     def exchange(self):
-        """Migration, ghosts and contact history. After a candidate-list expiry (nothing
-        changed but positions) the incremental compiled exchange; after particles were added,
-        removed or reordered, or before the first step, the full re-distribution."""
+        """Migration, ghosts and contact history (collective). After a candidate-list expiry
+        (nothing changed but positions) the incremental compiled exchange; after particles
+        were added, removed or reordered on some rank, or before the first step, the full
+        re-distribution; and the full one on new cuts when the owned counts drifted apart
+        (see rebalance_tolerance). One all-gather of (owned count, needs the full exchange)
+        decides, so that every rank takes the same path."""
         t0 = _time.perf_counter()
         try:
-            if self.dirty or not self._fast_ok:
+            st = np.array([self.sim.particles.n, 1 if (self.dirty or not self._fast_ok)
+                           else 0], np.int64)
+            allst = np.empty((self.size, 2), np.int64)
+            self.comm.Allgather(st, allst)
+            self.counts = allst[:, 0].copy()
+            if allst[:, 1].any():
                 self._exchange()
                 self.full_exchanges += 1
                 self._tick("exchange_full", t0)
+            elif self._rebalance_due(self.counts):
+                self._rebalance()
+                self._exchange()
+                self.full_exchanges += 1
+                self.rebalances += 1
+                c = np.empty(self.size, np.int64)
+                self.comm.Allgather(np.array([self.sim.particles.n], np.int64), c)
+                self.counts = c
+                self._imbalance_floor = _imbalance(c)
+                self._tick("exchange_rebalance", t0)
             else:
                 self._exchange_fast()
         finally:
             self.exchange_seconds += _time.perf_counter() - t0
         self._fast_ok = True
+
+    # ------------------------------------------------------------------ re-balancing
+    def imbalance(self) -> float:
+        """Owned particles: max over ranks / mean - 1 at the last exchange (0: balanced)."""
+        return _imbalance(self.counts)
+
+    def _rebalance_due(self, counts) -> bool:
+        """The counts drifted more than rebalance_tolerance from the mean, and further than
+        tolerance/2 beyond the imbalance left by the last re-balancing (per-axis quantiles
+        cannot always balance a grid of cells: no re-balancing at every rebuild then)."""
+        tol = self.rebalance_tolerance
+        if tol is None or tol <= 0 or self.decomp is None or self.size < 2:
+            return False
+        imb = _imbalance(counts)
+        return imb > tol and imb > self._imbalance_floor + 0.5 * tol
+
+    def _rebalance(self, bins=4096):
+        """New cuts: on every cut axis the quantiles k / dims of all owned particles' wrapped
+        coordinates, from a global histogram of `bins` bins between the global extremes (two
+        all-reduces), interpolated inside the bin. The rank grid (and so the rule that a
+        Lees-Edwards flow axis is never cut) stays."""
+        D = self.decomp
+        p = self.sim.particles
+        x = self._wrapped(p.position.copy())
+        axes = [a for a in range(3) if D.dims[a] > 1]
+        if not axes:
+            return
+        mm = np.full(2 * len(axes), -np.inf)
+        if p.n:
+            for t, a in enumerate(axes):
+                mm[2 * t] = -x[:, a].min()
+                mm[2 * t + 1] = x[:, a].max()
+        mm = self.allreduce(mm, "max")
+        H = np.zeros((len(axes), bins))
+        for t, a in enumerate(axes):
+            lo_a, hi_a = -mm[2 * t], mm[2 * t + 1]
+            if p.n and np.isfinite(lo_a) and hi_a > lo_a:
+                H[t] = np.histogram(x[:, a], bins, range=(lo_a, hi_a))[0]
+        H = self.allreduce(H.reshape(-1)).reshape(len(axes), bins)
+        cuts = [c.copy() for c in D.cuts]
+        for t, a in enumerate(axes):
+            lo_a, hi_a = -mm[2 * t], mm[2 * t + 1]
+            cum = np.cumsum(H[t])
+            N = cum[-1]
+            if not (N > 0 and hi_a > lo_a):
+                continue
+            w = (hi_a - lo_a) / bins
+            new = []
+            for q in np.arange(1, D.dims[a]) / D.dims[a]:
+                target = q * N
+                k = min(int(np.searchsorted(cum, target)), bins - 1)
+                before = cum[k - 1] if k else 0.0
+                frac = (target - before) / H[t, k] if H[t, k] > 0 else 0.0
+                new.append(lo_a + (k + min(max(frac, 0.0), 1.0)) * w)
+            cuts[a] = np.maximum.accumulate(np.asarray(new, float))
+        self.decomp = Decomposition(D.dims, cuts, D.lo, D.hi, D.periodic)
 
     def _tick(self, name, t0):
         """Add the wall time since t0 to phase `name` (and to phase_cpu the process CPU time
@@ -900,7 +987,11 @@ class Parallel:
         change): a step ends with the last half kick, which every rank applies to its ghosts
         with its part of their forces only; the step loop overwrites them after the next
         drift, a force pass between runs must not see them."""
-        if self.active and not self.dirty:
+        if not self.active:
+            return
+        if self.allreduce(1.0 if self.dirty else 0.0, "max"):
+            self.exchange()                  # the ghost layout is stale somewhere
+        else:
             self.refresh_ghosts(False, 0)
 
     # ------------------------------------------------------------------ the loop
@@ -910,12 +1001,13 @@ class Parallel:
         if not self.active:
             self.setup()
         t0 = _time.perf_counter()
-        go = self.allreduce(1.0 if (self.dirty or e.needs_rebuild) else 0.0, "max")
+        go, stale = self.allreduce([1.0 if (self.dirty or e.needs_rebuild) else 0.0,
+                                    0.0 if e.forces_valid else 1.0], "max")
         self._tick("block_start", t0)
         if go:
             self.exchange()
-        elif not e.forces_valid:
-            self.sync_ghosts()
+        elif stale:
+            self.refresh_ghosts(False, 0)    # forces outside the loop need current ghosts
         if not e.forces_valid:
             e.compute_forces(record=False)
         done = 0
@@ -978,7 +1070,8 @@ class Parallel:
         contacts of its particles), with i/j as particle ids (j = -k-1 for wall k)."""
         sim = self.sim
         c = sim.engine.contacts() if sim.engine.recorded else None
-        if c is None:
+        # the same decision on every rank (the ghost sync is collective)
+        if self.allreduce(0.0 if c is not None else 1.0, "max"):
             sim._prepare()
             self.sync_ghosts()
             sim.engine.compute_forces(record=True)

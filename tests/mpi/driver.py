@@ -75,6 +75,19 @@ def build(scene, comm=None):
                                                           normal=(0, 0, -1), every_steps=50))
     elif scene == "shear":
         sim = shear_cell(comm)
+    elif scene == "fall":
+        # a loose column thrown at the floor of a box: the particles crowd into the lower
+        # cells, so the owned counts drift apart (the cut is along z)
+        lo, hi = np.zeros(3), np.array([0.012, 0.012, 0.03])
+        sim = pydpm.Simulation(sp, gravity=(0, 0, -9.81), comm=comm, name="fall")
+        sim.add_walls(pydpm.box_walls(lo, hi, species="g"))
+        g = np.stack(np.meshgrid((np.arange(8) + 0.5) * 1.5e-3, (np.arange(8) + 0.5) * 1.5e-3,
+                                 (np.arange(14) + 0.5) * 2.1e-3, indexing="ij"), -1)
+        x = g.reshape(-1, 3) + rng.uniform(-1e-4, 1e-4, (g.size // 3, 3))
+        v = rng.normal(0, 0.1, x.shape)
+        v[:, 2] -= 0.8
+        sim.particles.add_many(x, rng.uniform(0.4e-3, 0.6e-3, len(x)), velocity=v,
+                               species="g")
     else:
         raise SystemExit(f"unknown scene {scene}")
     return sim
@@ -151,6 +164,8 @@ def main(argv=None):
     ap.add_argument("--flags-by-allreduce", action="store_true",
                     help="step flags by an all-reduce (the many-ranks path) on any rank count")
     ap.add_argument("--dims", help="force the rank grid, e.g. 1,1,2")
+    ap.add_argument("--rebalance", type=float, default=None,
+                    help="re-balancing tolerance (0: off; default: the library's)")
     ap.add_argument("--profile-every", type=int, default=0,
                     help="sample (y, v_x) of all particles every this many steps")
     a = ap.parse_args(argv)
@@ -164,6 +179,8 @@ def main(argv=None):
         sim = build(a.scene, comm)
     if a.dims and sim.parallel is not None:
         sim.parallel.set_dims([int(v) for v in a.dims.split(",")])
+    if a.rebalance is not None and sim.parallel is not None:
+        sim.parallel.rebalance_tolerance = a.rebalance
     prof = []
     if a.profile_every:
         def sample(s):
@@ -188,6 +205,9 @@ def main(argv=None):
         extra["migrated"] = par.allreduce(float(par.migrated))
         extra["le_crossings"] = par.allreduce(float(par.le_crossings))
         extra["dims"] = np.asarray(par.decomp.dims)
+        extra["rebalances"] = np.float64(par.rebalances)
+        extra["imbalance"] = np.float64(par.imbalance())
+        extra["cuts"] = np.concatenate(par.decomp.cuts)
     if rank == 0:
         P = s.particles
         o = np.argsort(P.id)                 # serial snapshots are in index order
