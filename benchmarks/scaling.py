@@ -4,7 +4,9 @@ Scenes: S1 (the peers' 10,000 spheres settling in a box, benchmarks/settle.py; i
 thousands of steps are a dilute falling cloud, so candidate-list rebuilds dominate) and
 S1x10, a 10^5-particle variant (ten copies of S1 side by side in a box ten times as long in
 x); D1 and D1x10, the same for the peers' settled dense bed d1 (contact forces dominate,
-rebuilds are rare). Each
+rebuilds are rare); LE1 and LE1x10, Lees-Edwards shear cells of 10^4 and 10^5 frictional
+spheres (solid fraction ~0.5, flow x, gradient y: the ranks cut along the gradient, the flow
+axis is never cut). Each
 configuration runs in its own process, one after the other in this invocation, so that the
 ratios are measured under the same machine load:
 
@@ -15,6 +17,10 @@ ghosts per rank and the time spent exchanging. Then the communication model (bel
 checked against the measured two-rank figures and extrapolated to 10^8 particles.
 
     python benchmarks/scaling.py [--scenes s1,s1x10] [--steps N] [--quick] [--no-mpi]
+                                 [--rebalance-compare]
+
+--rebalance-compare adds ``mpirun -n 2`` with the cut fixed at its first position (no dynamic
+re-balancing), to measure what moving the cut buys where the particles drift (S1 settles).
 
 Writes benchmarks/out/scaling.json and benchmarks/out/scaling.png.
 
@@ -88,17 +94,50 @@ def scene_arrays(name):
     return arr
 
 
+def shear_scene(name, threads, comm):
+    """LE1 (cells 14 x 14 x 13 of a jittered FCC lattice: 10,192 spheres) or LE1x10 (30 x 30 x
+    28: 100,800): tests/mpi/driver.py's shear cell, larger."""
+    import pydpm
+    from pydpm import laws
+    cells = {"le1": (14, 14, 13), "le1x10": (30, 30, 28)}[name]
+    R, U = 0.5e-3, 1.0
+    sp = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(), tangential=laws.SlidingFriction())
+    g = sp.add("g", density=2000.0)
+    sp["g", "g"] = laws.LinearViscoelastic.from_collision(tc=2e-4, e=0.7, mass=g.mass(R)) \
+        | {"mu": 0.4}
+    a = 2.9 * R
+    L = a * np.asarray(cells, float)
+    sim = pydpm.Simulation(sp, gravity=(0, 0, 0), domain=(np.zeros(3), L),
+                           periodic=(True, True, True), threads=threads, comm=comm,
+                           sort_every=1000)
+    sim.set_lees_edwards(U / L[1], flow_axis=0, gradient_axis=1)
+    rng = np.random.default_rng(7)
+    base = np.array([(0, 0, 0), (.5, .5, 0), (.5, 0, .5), (0, .5, .5)])
+    c = np.stack(np.meshgrid(*[np.arange(k) for k in cells], indexing="ij"),
+                 -1).reshape(-1, 1, 3)
+    x = ((c + base[None]) * a).reshape(-1, 3) + 0.02 * a
+    x += rng.uniform(-0.01 * a, 0.01 * a, x.shape)
+    v = rng.normal(0, 0.2 * U, x.shape)
+    v[:, 0] += U / L[1] * (x[:, 1] - L[1] / 2)
+    sim.particles.add_many(x, rng.uniform(0.85 * R, R, len(x)), velocity=v, species="g")
+    return sim
+
+
 def worker(a):
     """One configuration (run as its own process, under mpirun for the MPI ones)."""
     import pydpm
     from pydpm import laws
+    comm = None if a.mpi else False
+    if a.scene.startswith("le"):
+        sim = shear_scene(a.scene, a.threads, comm)
+        sim.engine.predict = False
+        return _timed(a, sim, sim.particles.n)
     arr = scene_arrays(a.scene)
     species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
                                   tangential=laws.SlidingFriction())
     species.add("bead", density=arr["density"])
     species["bead", "bead"] = {"stiffness": arr["kn"], "dissipation": arr["gn"], "mu": arr["mu"],
                                "tangential_stiffness": arr["kt"], "tangential_dissipation": 0.0}
-    comm = None if a.mpi else False
     sim = pydpm.Simulation(species, gravity=arr["gravity"], dt=arr["dt"],
                            domain=(arr["box_lo"], arr["box_hi"]), skin=arr["skin"],
                            max_overlap=0.9, sort_every=1000, threads=a.threads, comm=comm)
@@ -107,6 +146,12 @@ def worker(a):
         sim.add_wall(pydpm.InfinitePlane(nrm, p, species="bead"))
     sim.particles.add_many(arr["positions"], arr["radii"], velocity=arr["velocities"],
                            species="bead")
+    return _timed(a, sim, int(arr["n"]))
+
+
+def _timed(a, sim, n):
+    if sim.parallel is not None and a.rebalance is not None:
+        sim.parallel.rebalance_tolerance = a.rebalance
     sim.run(steps=2, progress=False)
     par = sim.parallel
     if par is not None:
@@ -124,10 +169,10 @@ def worker(a):
     cpu = time.process_time() - c0
     if par is not None:
         cpu = par.allreduce(cpu, "max")
-    res = dict(scene=a.scene, n=int(arr["n"]), steps=a.steps, threads=a.threads,
+    res = dict(scene=a.scene, n=n, steps=a.steps, threads=a.threads,
                ranks=par.size if par is not None else 1, mpi=bool(a.mpi), seconds=el,
                cpu_seconds=cpu,
-               us=el / (a.steps * arr["n"]) * 1e6, ke=sim.energies()["kinetic"])
+               us=el / (a.steps * n) * 1e6, ke=sim.energies()["kinetic"])
     if par is not None:
         g = par.allreduce(float(par.nghost))
         res.update(ghosts_per_rank=g / par.size,
@@ -136,6 +181,7 @@ def worker(a):
                    band=par.band(), dims=list(par.decomp.dims),
                    fast_exchanges=par.fast_exchanges - fx0,
                    full_exchanges=par.full_exchanges - fu0,
+                   rebalances=par.rebalances, imbalance=par.imbalance(),
                    migrated_per_exchange=par.allreduce(float(par.migrated)) /
                    max(par.fast_exchanges, 1))
         names = sorted(par.phase)
@@ -149,9 +195,11 @@ def worker(a):
     print("RESULT " + json.dumps(res), flush=True)
 
 
-def launch(scene, steps, threads=0, ranks=None):
+def launch(scene, steps, threads=0, ranks=None, rebalance=None):
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--scene", scene,
            "--steps", str(steps), "--threads", str(threads)]
+    if rebalance is not None:
+        cmd += ["--rebalance", str(rebalance)]
     env = dict(os.environ)
     env["OMP_NUM_THREADS"] = str(max(threads, 1))
     env.setdefault("OMP_WAIT_POLICY", "passive")
@@ -183,6 +231,9 @@ def main(argv=None):
     ap.add_argument("--mpi", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--scene", default="s1")
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--rebalance", type=float, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--rebalance-compare", action="store_true",
+                    help="also mpirun -n 2 with the cut fixed (no dynamic re-balancing)")
     ap.add_argument("--scenes", default="s1,s1x10,d1,d1x10")
     ap.add_argument("--steps", type=int, default=None, help="steps (default 2000 for S1, "
                                                            "400 for S1x10)")
@@ -199,13 +250,15 @@ def main(argv=None):
     print(f"# load average before: {os.getloadavg()}")
     rows = []
     for scene in a.scenes.split(","):
-        steps = a.steps or (2000 if scene in ("s1", "d1") else 400)
+        steps = a.steps or (2000 if scene in ("s1", "d1", "le1") else 400)
         if a.quick:
             steps = max(steps // 10, 20)
         confs = [("serial", dict(threads=0)), ("threads=1", dict(threads=1)),
                  ("threads=2", dict(threads=2))]
         if have_mpi:
             confs += [("ranks=1", dict(ranks=1)), ("ranks=2", dict(ranks=2))]
+            if a.rebalance_compare:
+                confs += [("ranks=2 fixed cut", dict(ranks=2, rebalance=0.0))]
         # rounds over the configurations (interleaved, so that a change of the machine's load
         # hits all of them); each keeps its fastest round
         runs = {label: [] for label, _ in confs}
@@ -229,7 +282,9 @@ def main(argv=None):
             if "ghosts_per_rank" in r:
                 extra = (f"  ghosts/rank {r['ghosts_per_rank']:.0f}, exchanges "
                          f"{r['exchange_seconds']:.2f} s, ghost refresh "
-                         f"{r['refresh_seconds']:.2f} s, cells {r['dims']}")
+                         f"{r['refresh_seconds']:.2f} s, cells {r['dims']}, "
+                         f"{r.get('rebalances', 0)} re-balancings, imbalance at the end "
+                         f"{r.get('imbalance', 0.0):.0%}")
             rounds = "/".join(f"{x:.2f}" for x in r["rounds"])
             print(f"{scene:6s} N={r['n']:6d} {label:10s} {r['us']:.3f} us/particle/step "
                   f"({r['seconds']:.2f} s; rounds {rounds})  speed-up {r['speedup']:.2f}  "

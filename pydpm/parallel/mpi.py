@@ -981,6 +981,15 @@ class Parallel:
         self.refresh_seconds += self._tick("refresh_sync", t0) - t0
         return flags
 
+    def prepare_output(self):
+        """Collective: make the distribution current (the full or incremental exchange, on
+        every rank if any rank has changed particles or an expired candidate list) before
+        gathering a restart point or a snapshot."""
+        e = self.sim.engine
+        if self.active and self.allreduce(1.0 if (self.dirty or e.needs_rebuild) else 0.0,
+                                          "max"):
+            self.exchange()
+
     def sync_ghosts(self):
         """Collective: the ghosts' rows get their owners' current state. Needed before a
         force evaluation outside the step loop (recorded contacts for output, forces after a
