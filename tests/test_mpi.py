@@ -37,16 +37,18 @@ def _env():
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
     env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
     env["OMP_NUM_THREADS"] = "1"
+    env.pop("PYDPM_MPI_DIMS", None)
     return env
 
 
-def run(args, ranks):
+def run(args, ranks, **env):
     cmd = [sys.executable, DRIVER] + [str(a) for a in args]
     if ranks > 1:
         cmd = ["mpirun", "--oversubscribe", "-n", str(ranks)] + cmd
     else:
         cmd = cmd + ["--serial"]
-    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=900)
+    r = subprocess.run(cmd, env=dict(_env(), **env), capture_output=True, text=True,
+                       timeout=900)
     assert r.returncode == 0, f"{' '.join(cmd)} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
 
 
@@ -267,17 +269,18 @@ def shear_serial(tmp_path_factory):
 def test_lees_edwards_two_ranks_match_serial(dims, cut, shear_serial, tmp_path):
     """The dense Lees-Edwards shear cell (400 frictional spheres, solid fraction ~0.5,
     U = 1 m/s, 400 steps) on two ranks cut along the gradient axis (chosen: the flow axis is
-    never cut) or forced along the vorticity axis: particle states, contacts and their
-    tangential springs as in serial to round-off (1e-9), with particles crossing the sheared
-    seam (and so, cut along the gradient, migrating across it), contacts across it, particle
+    never cut) or forced along the vorticity axis (by PYDPM_MPI_DIMS, the driver unchanged):
+    particle states, contacts and their tangential springs as in serial to round-off (1e-9),
+    with particles crossing the sheared seam (and so, cut along the gradient, migrating across it), contacts across it, particle
     count and mass conserved. The gradient-cut run also samples the mean velocity profile:
     linear with the imposed shear rate."""
     args = ["shear", SHEAR_STEPS, tmp_path / "p.npz"]
+    env = {}
     if dims:
-        args += ["--dims", dims]
+        env["PYDPM_MPI_DIMS"] = dims
     else:
         args += ["--profile-every", 20]
-    run(args, 2)
+    run(args, 2, **env)
     a, b = shear_serial, load(tmp_path / "p.npz")
     assert tuple(b["dims"]) == cut
     assert_same_shear_state(a, b, 1e-9)

@@ -6,7 +6,11 @@ How it works (see ARCHITECTURE.md, "Parallel"):
   (the factorisation of the rank count with the smallest cut area); the cut positions along
   each axis are quantiles of the particle positions at the first run, so that every rank
   starts with about the same number of particles. A rank *owns* the particles in its cell.
-  ``sim.parallel.set_dims((px, py, pz))`` forces the grid before the first run.
+  ``sim.parallel.set_dims((px, py, pz))`` (or ``PYDPM_MPI_DIMS=px,py,pz`` in the
+  environment) forces the grid before the first run. At a rebuild where the owned counts
+  differ from their mean by more than ``sim.parallel.rebalance_tolerance`` (10 %) the cuts
+  move to the quantiles of the current positions (a global histogram per cut axis) and the
+  full re-distribution runs (re-balancing; the grid itself stays).
 * **Lees-Edwards shear.** The flow axis is never cut (the grid is chosen among the
   factorisations with one cell along it; a forced grid that cuts it is refused). Every cell
   then spans the whole flow period, so a sheared image (shifted along the flow axis only)
@@ -259,6 +263,14 @@ class Parallel:
         self.rebalances = 0
         self.counts = np.zeros(self.size, np.int64)      # owned per rank at the last exchange
         self._imbalance_floor = 0.0
+        env = os.environ.get("PYDPM_MPI_DIMS")
+        if env:
+            # the rank grid for a driver that runs unchanged: PYDPM_MPI_DIMS=1,2,1 mpirun ...
+            from ..errors import ConfigurationError
+            try:
+                self.set_dims(env.replace("x", ",").split(","))
+            except ConfigurationError as err:
+                raise ConfigurationError(f"PYDPM_MPI_DIMS={env!r}: {err}") from None
 
     # ------------------------------------------------------------------ small collectives
     def allreduce(self, value, op="sum"):
@@ -386,7 +398,7 @@ class Parallel:
         if self.active:
             raise ConfigurationError("set_dims: the decomposition is fixed after the first run")
         try:
-            d = tuple(int(v) for v in dims)
+            d = tuple(int(str(v).strip()) if isinstance(v, str) else int(v) for v in dims)
         except (TypeError, ValueError):
             raise ConfigurationError(f"dims: expected 3 positive integers, got {dims!r}") \
                 from None
