@@ -272,14 +272,15 @@ def test_lees_edwards_two_ranks_match_serial(dims, cut, shear_serial, tmp_path):
     never cut) or forced along the vorticity axis (by PYDPM_MPI_DIMS, the driver unchanged):
     particle states, contacts and their tangential springs as in serial to round-off (1e-9),
     with particles crossing the sheared seam (and so, cut along the gradient, migrating across it), contacts across it, particle
-    count and mass conserved. The gradient-cut run also samples the mean velocity profile:
+    count and mass conserved. The gradient-cut run re-balances at a 3 % drift (the cut moves
+    while particles cross both it and the seam) and samples the mean velocity profile:
     linear with the imposed shear rate."""
     args = ["shear", SHEAR_STEPS, tmp_path / "p.npz"]
     env = {}
     if dims:
         env["PYDPM_MPI_DIMS"] = dims
     else:
-        args += ["--profile-every", 20]
+        args += ["--profile-every", 20, "--rebalance", 0.03]
     run(args, 2, **env)
     a, b = shear_serial, load(tmp_path / "p.npz")
     assert tuple(b["dims"]) == cut
@@ -291,6 +292,7 @@ def test_lees_edwards_two_ranks_match_serial(dims, cut, shear_serial, tmp_path):
     assert float(b["migrated"]) >= (float(b["le_crossings"]) if cut[1] == 2 else 1)
     assert _seam_contacts(a) == _seam_contacts(b) >= 10
     if not dims:
+        assert int(b["rebalances"]) >= 1
         y, u = b["profile"][:, 0], b["profile"][:, 1]
         Ly = _le_state(b)[2][1]
         rate = float(b["le_U"]) / Ly
