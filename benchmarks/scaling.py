@@ -343,6 +343,18 @@ def main(argv=None):
         lines.append(f"model, 10^8 particles on {K:,.0f} ranks of {n_rank:,.0f}: ghosts "
                      f"{ng:,.0f}/rank ({ng / n_rank:.0%}), {120 * ng / 1e6:.2f} MB/step/rank, "
                      f"step {t * 1e3:.2f} ms, parallel efficiency {eff:.0%}")
+    # Lees-Edwards: the flow axis is never cut, so a rank's cell is a rod spanning the box
+    # along the flow (side L of a cubic box of 10^8 particles) with a square l x l section
+    # (l = L / sqrt(K)); its ghost layer covers the four long faces
+    Lbox = (1e8 * np.pi * d ** 3 / (6 * phi)) ** (1 / 3)
+    for K in (100, 1000, 10000):
+        n_rank = 1e8 / K
+        l = Lbox / np.sqrt(K)
+        ng = n_rank * ((1 + 2 * band / l) ** 2 - 1)
+        t = c * (n_rank + ng) + 8 * 2e-6 + 120 * ng / 10e9 + 2e-6 * np.log2(K)
+        lines.append(f"model, Lees-Edwards, 10^8 particles on {K:,} ranks (flow axis uncut: "
+                     f"rods {Lbox:.0f} d long, section {l:.1f} d): ghosts {ng:,.0f}/rank "
+                     f"({ng / n_rank:.0%}), parallel efficiency {c * n_rank / t:.0%}")
     for ln in lines:
         print(ln)
     os.makedirs(OUT, exist_ok=True)
