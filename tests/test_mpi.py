@@ -357,3 +357,24 @@ def test_rebalancing_moves_the_cut_and_matches_serial(tmp_path):
     assert int(b["fast_exchanges"]) >= 5
     assert_same_state(a, b, 1e-9)
     assert int(a["n_contacts"]) == int(b["n_contacts"]) > 20
+
+
+def test_set_dims_validates_the_rank_grid():
+    """sim.parallel.set_dims: three positive integers with the rank count as product, else a
+    ConfigurationError naming the parameter (one rank: MPI.COMM_SELF)."""
+    from mpi4py import MPI
+    import pydpm
+    from pydpm.parallel.mpi import Parallel
+    sp = pydpm.SpeciesMatrix()
+    sp.add("g", 1000.0)
+    sim = pydpm.Simulation(sp, comm=False)
+    hook = sys.excepthook
+    try:
+        par = Parallel(sim, MPI.COMM_SELF)
+    finally:
+        sys.excepthook = hook               # Parallel aborts the job on uncaught errors
+    assert par.set_dims((1, 1, 1)).user_dims == (1, 1, 1)
+    assert par.set_dims(["1", " 1", "1 "]).user_dims == (1, 1, 1)
+    for bad in ((2, 1, 1), (1, 1), (0, 1, 1), ("a", 1, 1), 3):
+        with pytest.raises(pydpm.ConfigurationError, match="dims"):
+            par.set_dims(bad)
