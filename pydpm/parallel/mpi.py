@@ -47,7 +47,9 @@ How it works (see ARCHITECTURE.md, "Parallel"):
   merge. After insertion, deletion or a reorder (``dirty``) the full re-distribution runs
   instead (every particle re-routed, history by key).
 * **Output and restart.** Writers see a snapshot gathered on rank 0 (particles in id order,
-  contacts once each) and only rank 0 writes; wall forces are summed over ranks; restart
+  contacts once each) and only rank 0 writes; a force pass outside the step loop (contacts
+  recorded for output) first refreshes the ghosts from their owners (the step's last half
+  kick leaves each rank's ghosts kicked by its part of their forces only); wall forces are summed over ranks; restart
   files are gathered and written by rank 0, and read by any number of ranks (every rank
   loads the whole file, the first run keeps its part).
 * **Insertion and deletion.** Deletion acts on each rank's own particles (the boundary's
