@@ -258,7 +258,7 @@ def main(argv=None):
         if have_mpi:
             confs += [("ranks=1", dict(ranks=1)), ("ranks=2", dict(ranks=2))]
             if a.rebalance_compare:
-                confs += [("ranks=2 fixed cut", dict(ranks=2, rebalance=0.0))]
+                confs += [("ranks=2 fixed cut", {"ranks": 2, "rebalance": 0.0})]
         # rounds over the configurations (interleaved, so that a change of the machine's load
         # hits all of them); each keeps its fastest round
         runs = {label: [] for label, _ in confs}

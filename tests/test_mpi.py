@@ -271,9 +271,10 @@ def test_lees_edwards_two_ranks_match_serial(dims, cut, shear_serial, tmp_path):
     U = 1 m/s, 400 steps) on two ranks cut along the gradient axis (chosen: the flow axis is
     never cut) or forced along the vorticity axis (by PYDPM_MPI_DIMS, the driver unchanged):
     particle states, contacts and their tangential springs as in serial to round-off (1e-9),
-    with particles crossing the sheared seam (and so, cut along the gradient, migrating across it), contacts across it, particle
-    count and mass conserved. The gradient-cut run re-balances at a 3 % drift (the cut moves
-    while particles cross both it and the seam) and samples the mean velocity profile:
+    with particles crossing the sheared seam (and so, cut along the gradient, migrating
+    across it), contacts across it, particle count and mass conserved. The gradient-cut run
+    re-balances at a 3 % drift (the cut moves while particles cross both it and the seam)
+    and samples the mean velocity profile:
     linear with the imposed shear rate."""
     args = ["shear", SHEAR_STEPS, tmp_path / "p.npz"]
     env = {}
@@ -311,7 +312,8 @@ def test_lees_edwards_refuses_a_cut_along_the_flow_axis(tmp_path):
     an error naming the parameter and what is allowed."""
     cmd = ["mpirun", "--oversubscribe", "-n", "2", sys.executable, DRIVER, "shear", "10",
            str(tmp_path / "p.npz"), "--dims", "2,1,1"]
-    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300)
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300,
+                       check=False)
     assert r.returncode != 0
     assert "dims: the Lees-Edwards flow axis 0 cannot be cut" in r.stderr
 
@@ -363,6 +365,7 @@ def test_set_dims_validates_the_rank_grid():
     """sim.parallel.set_dims: three positive integers with the rank count as product, else a
     ConfigurationError naming the parameter (one rank: MPI.COMM_SELF)."""
     from mpi4py import MPI
+
     import pydpm
     from pydpm.parallel.mpi import Parallel
     sp = pydpm.SpeciesMatrix()

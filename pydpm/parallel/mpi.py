@@ -49,9 +49,9 @@ How it works (see ARCHITECTURE.md, "Parallel"):
 * **Output and restart.** Writers see a snapshot gathered on rank 0 (particles in id order,
   contacts once each) and only rank 0 writes; a force pass outside the step loop (contacts
   recorded for output) first refreshes the ghosts from their owners (the step's last half
-  kick leaves each rank's ghosts kicked by its part of their forces only); wall forces are summed over ranks; restart
-  files are gathered and written by rank 0, and read by any number of ranks (every rank
-  loads the whole file, the first run keeps its part).
+  kick leaves each rank's ghosts kicked by its part of their forces only); wall forces are
+  summed over ranks; restart files are gathered and written by rank 0, and read by any
+  number of ranks (every rank loads the whole file, the first run keeps its part).
 * **Insertion and deletion.** Deletion acts on each rank's own particles (the boundary's
   counters are summed over ranks after every application). Insertion runs on every rank
   with the same random generator over the same gathered neighbourhood, so all ranks place
