@@ -37,16 +37,18 @@ def _env():
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
     env.setdefault("OMPI_MCA_rmaps_base_oversubscribe", "1")
     env["OMP_NUM_THREADS"] = "1"
+    env.pop("PYDPM_MPI_DIMS", None)
     return env
 
 
-def run(args, ranks):
+def run(args, ranks, **env):
     cmd = [sys.executable, DRIVER] + [str(a) for a in args]
     if ranks > 1:
         cmd = ["mpirun", "--oversubscribe", "-n", str(ranks)] + cmd
     else:
         cmd = cmd + ["--serial"]
-    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=900)
+    r = subprocess.run(cmd, env=dict(_env(), **env), capture_output=True, text=True,
+                       timeout=900)
     assert r.returncode == 0, f"{' '.join(cmd)} failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
 
 
@@ -204,3 +206,178 @@ def test_compiled_owner_and_ghost_selection_match_the_decomposition(periodic):
             c += cnt[r]
             if r != me:
                 assert len(want) > 0
+
+
+# ---------------------------------------------------------------- Lees-Edwards shear cell
+SHEAR_STEPS = 400
+
+
+def _le_state(d):
+    """Positions and velocities (by id) wrapped into the box with the Lees-Edwards rule (a
+    particle below/above the gradient range moved by -/+ L_g, -/+ the offset along the flow
+    and -/+ U in flow velocity), so that two runs compare whether or not a rebuild has
+    wrapped a particle yet. Flow x, gradient y (the driver's shear scene); box from 0."""
+    sys.path.insert(0, os.path.join(HERE, "mpi"))
+    import driver
+    L = 2.9 * 0.5e-3 * np.asarray(driver.SHEAR_CELLS, float)
+    x, v = d["position"].copy(), d["velocity"].copy()
+    k = np.floor(x[:, 1] / L[1])
+    x[:, 1] -= k * L[1]
+    x[:, 0] -= k * (float(d["le_offset"]) % L[0])
+    v[:, 0] -= k * float(d["le_U"])
+    x -= np.floor(x / L) * L
+    return x, v, L
+
+
+def assert_same_shear_state(a, b, rel):
+    np.testing.assert_array_equal(a["id"], b["id"])
+    assert float(b["le_offset"]) == pytest.approx(float(a["le_offset"]), rel=1e-12)
+    xa, va, L = _le_state(a)
+    xb, vb, _ = _le_state(b)
+    dx = xa - xb
+    dx -= np.round(dx / L) * L
+    assert np.abs(dx).max() <= rel * L.max(), f"position: {np.abs(dx).max():.2e} m"
+    for name, p, q in (("velocity", va, vb),
+                       ("angular_velocity", a["angular_velocity"], b["angular_velocity"])):
+        err = np.abs(p - q).max() / np.abs(p).max()
+        assert err <= rel, f"{name}: relative difference {err:.2e} > {rel:.0e}"
+    # the same contacts with the same tangential springs and forces
+    np.testing.assert_array_equal(a["contact_i"], b["contact_i"])
+    np.testing.assert_array_equal(a["contact_j"], b["contact_j"])
+    for k in ("contact_tangential_overlap", "contact_force"):
+        scale = np.abs(a[k]).max()
+        assert np.abs(a[k] - b[k]).max() <= rel * scale, k
+
+
+def _seam_contacts(d):
+    """Contacts between particles on opposite sides of the sheared seam (y far apart)."""
+    _, _, L = _le_state(d)
+    x, _, _ = _le_state(d)
+    i = np.searchsorted(d["id"], d["contact_i"])
+    j = np.searchsorted(d["id"], d["contact_j"])
+    return int((np.abs(x[i, 1] - x[j, 1]) > 0.5 * L[1]).sum())
+
+
+@pytest.fixture(scope="module")
+def shear_serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("shear") / "s.npz"
+    run(["shear", SHEAR_STEPS, out], 1)
+    return load(out)
+
+
+@pytest.mark.parametrize("dims,cut", [(None, (1, 2, 1)), ("1,1,2", (1, 1, 2))])
+def test_lees_edwards_two_ranks_match_serial(dims, cut, shear_serial, tmp_path):
+    """The dense Lees-Edwards shear cell (400 frictional spheres, solid fraction ~0.5,
+    U = 1 m/s, 400 steps) on two ranks cut along the gradient axis (chosen: the flow axis is
+    never cut) or forced along the vorticity axis (by PYDPM_MPI_DIMS, the driver unchanged):
+    particle states, contacts and their tangential springs as in serial to round-off (1e-9),
+    with particles crossing the sheared seam (and so, cut along the gradient, migrating
+    across it), contacts across it, particle count and mass conserved. The gradient-cut run
+    re-balances at a 3 % drift (the cut moves while particles cross both it and the seam)
+    and samples the mean velocity profile:
+    linear with the imposed shear rate."""
+    args = ["shear", SHEAR_STEPS, tmp_path / "p.npz"]
+    env = {}
+    if dims:
+        env["PYDPM_MPI_DIMS"] = dims
+    else:
+        args += ["--profile-every", 20, "--rebalance", 0.03]
+    run(args, 2, **env)
+    a, b = shear_serial, load(tmp_path / "p.npz")
+    assert tuple(b["dims"]) == cut
+    assert_same_shear_state(a, b, 1e-9)
+    assert len(b["id"]) == len(a["id"]) == 400
+    assert float(b["mass"].sum()) == pytest.approx(float(a["mass"].sum()), rel=1e-14)
+    assert int(b["fast_exchanges"]) >= 3
+    assert float(b["le_crossings"]) >= 10                 # crossings of the sheared seam
+    assert float(b["migrated"]) >= (float(b["le_crossings"]) if cut[1] == 2 else 1)
+    assert _seam_contacts(a) == _seam_contacts(b) >= 10
+    if not dims:
+        assert int(b["rebalances"]) >= 1
+        y, u = b["profile"][:, 0], b["profile"][:, 1]
+        Ly = _le_state(b)[2][1]
+        rate = float(b["le_U"]) / Ly
+        assert len(y) >= 20 * 400 and y.min() > -0.05 * Ly and y.max() < 1.05 * Ly
+        slope, icpt = np.polyfit(y, u, 1)
+        assert slope == pytest.approx(rate, rel=0.1)
+        bins = np.linspace(0.0, Ly, 6)
+        k = np.clip(np.digitize(y, bins) - 1, 0, 4)
+        means = np.array([u[k == m].mean() for m in range(5)])
+        resid = means - (slope * 0.5 * (bins[1:] + bins[:-1]) + icpt)
+        assert np.abs(resid).max() < 0.05 * float(b["le_U"])
+
+
+def test_lees_edwards_refuses_a_cut_along_the_flow_axis(tmp_path):
+    """Forcing the rank grid across the flow axis of a Lees-Edwards boundary is refused with
+    an error naming the parameter and what is allowed."""
+    cmd = ["mpirun", "--oversubscribe", "-n", "2", sys.executable, DRIVER, "shear", "10",
+           str(tmp_path / "p.npz"), "--dims", "2,1,1"]
+    r = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300,
+                       check=False)
+    assert r.returncode != 0
+    assert "dims: the Lees-Edwards flow axis 0 cannot be cut" in r.stderr
+
+
+def _vd_fixed():
+    sys.path.insert(0, os.path.join(HERE, "mpi"))
+    import driver
+    return driver.le_wrap_shifts_dashpot_velocity()
+
+
+@pytest.mark.parametrize("first,second", [
+    (2, 1),
+    pytest.param(1, 2, marks=pytest.mark.xfail(
+        not _vd_fixed(), strict=True,
+        reason="the reading ranks rebuild at the restart point, wrapping particles across "
+               "the sheared seam at another step than serial; engine._le_wrap leaves the "
+               "dashpots' vd unshifted, so that changes the flow (fix asked of the engine)"))])
+def test_lees_edwards_restart_across_rank_counts(first, second, shear_serial, tmp_path):
+    """The shear cell's restart written after 200 steps by `first` ranks and continued for
+    200 steps on `second` ranks: the state of the uninterrupted serial run (offset, particle
+    states, contact springs across the seam) to round-off."""
+    half = SHEAR_STEPS // 2
+    run(["shear", half, tmp_path / "h.npz", "--restart-out", tmp_path / "r.h5"], first)
+    run(["shear", half, tmp_path / "e.npz", "--restart-in", tmp_path / "r.h5"], second)
+    assert_same_shear_state(shear_serial, load(tmp_path / "e.npz"), 1e-9)
+
+
+def test_rebalancing_moves_the_cut_and_matches_serial(tmp_path):
+    """896 spheres thrown at the floor of a box cut along z crowd into the lower cell: at a
+    rebuild where the owned counts differ by more than 10 % from their mean the cut moves to
+    the new median (the full re-distribution carries everything across): particle count
+    conserved, counts balanced again, states as in serial to round-off."""
+    run(["fall", 800, tmp_path / "s.npz"], 1)
+    run(["fall", 800, tmp_path / "p.npz"], 2)
+    a, b = load(tmp_path / "s.npz"), load(tmp_path / "p.npz")
+    assert tuple(b["dims"]) == (1, 1, 2)
+    assert int(b["rebalances"]) >= 1
+    # the initial cut is the median of the lattice's heights, 14.7 mm; the particles fell
+    assert float(b["cuts"][0]) < 0.0135
+    assert float(b["imbalance"]) <= 0.1
+    assert len(a["id"]) == len(b["id"]) == 896
+    assert float(b["mass"].sum()) == pytest.approx(float(a["mass"].sum()), rel=1e-14)
+    assert int(b["fast_exchanges"]) >= 5
+    assert_same_state(a, b, 1e-9)
+    assert int(a["n_contacts"]) == int(b["n_contacts"]) > 20
+
+
+def test_set_dims_validates_the_rank_grid():
+    """sim.parallel.set_dims: three positive integers with the rank count as product, else a
+    ConfigurationError naming the parameter (one rank: MPI.COMM_SELF)."""
+    from mpi4py import MPI
+
+    import pydpm
+    from pydpm.parallel.mpi import Parallel
+    sp = pydpm.SpeciesMatrix()
+    sp.add("g", 1000.0)
+    sim = pydpm.Simulation(sp, comm=False)
+    hook = sys.excepthook
+    try:
+        par = Parallel(sim, MPI.COMM_SELF)
+    finally:
+        sys.excepthook = hook               # Parallel aborts the job on uncaught errors
+    assert par.set_dims((1, 1, 1)).user_dims == (1, 1, 1)
+    assert par.set_dims(["1", " 1", "1 "]).user_dims == (1, 1, 1)
+    for bad in ((2, 1, 1), (1, 1), (0, 1, 1), ("a", 1, 1), 3):
+        with pytest.raises(pydpm.ConfigurationError, match="dims"):
+            par.set_dims(bad)

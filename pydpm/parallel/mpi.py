@@ -6,6 +6,21 @@ How it works (see ARCHITECTURE.md, "Parallel"):
   (the factorisation of the rank count with the smallest cut area); the cut positions along
   each axis are quantiles of the particle positions at the first run, so that every rank
   starts with about the same number of particles. A rank *owns* the particles in its cell.
+  ``sim.parallel.set_dims((px, py, pz))`` (or ``PYDPM_MPI_DIMS=px,py,pz`` in the
+  environment) forces the grid before the first run. At a rebuild where the owned counts
+  differ from their mean by more than ``sim.parallel.rebalance_tolerance`` (10 %) the cuts
+  move to the quantiles of the current positions (a global histogram per cut axis) and the
+  full re-distribution runs (re-balancing; the grid itself stays).
+* **Lees-Edwards shear.** The flow axis is never cut (the grid is chosen among the
+  factorisations with one cell along it; a forced grid that cuts it is refused). Every cell
+  then spans the whole flow period, so a sheared image (shifted along the flow axis only)
+  is as near to a cell as the particle itself: ghosts are selected as without shear, and
+  every rank's engine images its owned particles and ghosts across the sheared seam with
+  the common offset (advanced by U dt each step and wrapped at the same rebuilds on every
+  rank), pairing them with the serial engine's image counts and velocity jump. At a
+  rebuild the engine's own Lees-Edwards wrap runs on the owned particles before their
+  owners are found, so a particle crossing the seam migrates with its shifted position and
+  flow velocity, history rows and all.
 * **Ghosts.** A rank also holds copies of the particles of other ranks that lie within
   ``band = 2 max(interaction radius) + skin`` of its cell (periodic seams included: ghosts
   keep their true wrapped coordinates and the local detector, which knows the global periodic
@@ -32,9 +47,11 @@ How it works (see ARCHITECTURE.md, "Parallel"):
   merge. After insertion, deletion or a reorder (``dirty``) the full re-distribution runs
   instead (every particle re-routed, history by key).
 * **Output and restart.** Writers see a snapshot gathered on rank 0 (particles in id order,
-  contacts once each) and only rank 0 writes; wall forces are summed over ranks; restart
-  files are gathered and written by rank 0, and read by any number of ranks (every rank
-  loads the whole file, the first run keeps its part).
+  contacts once each) and only rank 0 writes; a force pass outside the step loop (contacts
+  recorded for output) first refreshes the ghosts from their owners (the step's last half
+  kick leaves each rank's ghosts kicked by its part of their forces only); wall forces are
+  summed over ranks; restart files are gathered and written by rank 0, and read by any
+  number of ranks (every rank loads the whole file, the first run keeps its part).
 * **Insertion and deletion.** Deletion acts on each rank's own particles (the boundary's
   counters are summed over ranks after every application). Insertion runs on every rank
   with the same random generator over the same gathered neighbourhood, so all ranks place
@@ -83,11 +100,13 @@ def resolve_comm(comm):
     return comm if comm.Get_size() > 1 else None
 
 
-def choose_dims(k: int, extent, dim: int = 3):
+def choose_dims(k: int, extent, dim: int = 3, uncut=()):
     """Factor k ranks into (px, py, pz) with the smallest total cut area for a box of the
-    given extents (2D: pz = 1)."""
+    given extents (2D: pz = 1), never cutting the axes in `uncut` (the flow axis of a
+    Lees-Edwards boundary)."""
     ext = np.maximum(np.asarray(extent, float), 1e-300)
     best, best_cost = None, np.inf
+    uncut = tuple(int(a) for a in uncut)
     for px in range(1, k + 1):
         if k % px:
             continue
@@ -98,6 +117,8 @@ def choose_dims(k: int, extent, dim: int = 3):
             if dim == 2 and pz != 1:
                 continue
             d = (px, py, pz)
+            if any(d[a] != 1 for a in uncut):
+                continue
             area = [ext[1] * ext[2], ext[0] * ext[2], ext[0] * ext[1]]
             cost = sum((d[a] - 1) * area[a] for a in range(3))
             if cost < best_cost - 1e-12 * abs(best_cost if np.isfinite(best_cost) else 1):
@@ -128,8 +149,11 @@ class Decomposition:
                 self.box_hi[r, a] = edges[c[a] + 1]
 
     @classmethod
-    def from_positions(cls, size, x, lo, hi, periodic, dim):
-        dims = choose_dims(size, np.asarray(hi) - np.asarray(lo), dim)
+    def from_positions(cls, size, x, lo, hi, periodic, dim, dims=None, uncut=()):
+        """Cuts at quantiles of the positions x (wrapped); dims: the rank grid (default:
+        choose_dims, never cutting the axes in `uncut`)."""
+        if dims is None:
+            dims = choose_dims(size, np.asarray(hi) - np.asarray(lo), dim, uncut)
         cuts = []
         for a in range(3):
             if dims[a] == 1:
@@ -161,6 +185,13 @@ class Decomposition:
 
     def config(self) -> dict:
         return {"dims": list(self.dims), "cuts": [c.tolist() for c in self.cuts]}
+
+
+def _imbalance(counts) -> float:
+    """max / mean - 1 of per-rank particle counts (0 for none)."""
+    c = np.asarray(counts, float)
+    m = c.mean() if len(c) else 0.0
+    return float(c.max() / m - 1.0) if m > 0 else 0.0
 
 
 def _abort_on_uncaught_exception(comm):
@@ -226,6 +257,22 @@ class Parallel:
         self.migrated = 0
         self._fast_ok = False            # the incremental exchange needs a previous one
         self._walls_summed = False       # run_block's last reduction summed the wall forces
+        self.user_dims = None            # rank grid forced by set_dims (None: chosen)
+        self.le_crossings = 0            # owned particles moved across the sheared seam
+        # re-balancing: new cuts at a rebuild when max(owned) / mean(owned) - 1 exceeds this
+        # (None or 0: never)
+        self.rebalance_tolerance = 0.1
+        self.rebalances = 0
+        self.counts = np.zeros(self.size, np.int64)      # owned per rank at the last exchange
+        self._imbalance_floor = 0.0
+        env = os.environ.get("PYDPM_MPI_DIMS")
+        if env:
+            # the rank grid for a driver that runs unchanged: PYDPM_MPI_DIMS=1,2,1 mpirun ...
+            from ..errors import ConfigurationError
+            try:
+                self.set_dims(env.replace("x", ",").split(","))
+            except ConfigurationError as err:
+                raise ConfigurationError(f"PYDPM_MPI_DIMS={env!r}: {err}") from None
 
     # ------------------------------------------------------------------ small collectives
     def allreduce(self, value, op="sum"):
@@ -344,28 +391,86 @@ class Parallel:
         p._version += 1
 
     # ------------------------------------------------------------------ set-up and exchange
+    def set_dims(self, dims):
+        """Force the rank grid (px, py, pz) of the decomposition (before the first run; the
+        default is chosen from the box, see choose_dims). px * py * pz must be the number of
+        ranks; pz = 1 in 2D; a Lees-Edwards flow axis cannot be cut (checked at the first
+        run). Returns self."""
+        from ..errors import ConfigurationError
+        if self.active:
+            raise ConfigurationError("set_dims: the decomposition is fixed after the first run")
+        try:
+            d = tuple(int(str(v).strip()) if isinstance(v, str) else int(v) for v in dims)
+        except (TypeError, ValueError):
+            raise ConfigurationError(f"dims: expected 3 positive integers, got {dims!r}") \
+                from None
+        if len(d) != 3 or min(d) < 1 or int(np.prod(d)) != self.size:
+            raise ConfigurationError(f"dims: expected 3 positive integers with product "
+                                     f"{self.size} (the number of ranks), got {dims!r}")
+        self.user_dims = d
+        return self
+
+    def _dims_for(self, sim):
+        """The forced rank grid (validated against the scene) or None; and the axes that
+        must not be cut."""
+        from ..errors import ConfigurationError
+        uncut = ()
+        if sim.lees_edwards is not None:
+            uncut = (int(sim.lees_edwards[1]),)
+        d = self.user_dims
+        if d is None:
+            return None, uncut
+        if sim.dim == 2 and d[2] != 1:
+            raise ConfigurationError(f"dims: a 2D simulation cannot be cut along z, got {d}")
+        for a in uncut:
+            if d[a] != 1:
+                raise ConfigurationError(
+                    f"dims: the Lees-Edwards flow axis {a} cannot be cut (its sheared images "
+                    f"move along it); got {d}, allowed: dims[{a}] = 1 (cut the gradient and/or "
+                    f"vorticity axes)")
+        return d, uncut
+
     def setup(self):
         """First run: every rank holds the whole scene; cut the box and keep our part."""
         sim = self.sim
         p = sim.particles
         lo, hi = sim.bounding_box()
         per = np.asarray(sim.periodic, bool)
+        # ownership needs the gradient coordinate wrapped (the flow axis, where a Lees-Edwards
+        # crossing also shifts the particle, is never cut)
         x = self._wrapped(p.position.copy())
-        self.decomp = Decomposition.from_positions(self.size, x, lo, hi, per, sim.dim)
+        dims, uncut = self._dims_for(sim)
+        self.decomp = Decomposition.from_positions(self.size, x, lo, hi, per, sim.dim,
+                                                   dims=dims, uncut=uncut)
         next_id = int(self.allreduce(p._next_id, "max"))
         p._next_id = next_id
         # every rank holds the whole scene: keep our part (history stays keyed in the engine)
         self.nghost = 0
-        if sim.lees_edwards is not None:
-            from ..errors import ConfigurationError
-            raise ConfigurationError("Lees-Edwards boundaries are not supported under MPI yet; "
-                                     "run serially or with threads")
         self.n_global = p.n
         p._reduce = self.allreduce          # particle sums (energies, mass) over all ranks
         self._compact(np.flatnonzero(self.decomp.owner(x) == self.rank))
         self.active = True
         self.dirty = True
         self._fast_ok = False
+
+    def _le_wrap(self):
+        """Lees-Edwards: move the particles that left through a gradient face to the other
+        side, shifted by -/+ the offset along the flow axis and with -/+ U flow velocity,
+        exactly as the engine's rebuild does (its own wrap, after the offset is wrapped into
+        [0, L_f) by the engine's formula), so that ownership follows the wrapped position.
+        Every rank holds the same offset (it advances by U dt each step everywhere and is
+        wrapped at the same rebuilds). Rows [0, engine.n) (owned and old ghosts; a ghost's
+        wrap is harmless, ghosts are re-sent)."""
+        sim, e = self.sim, self.sim.engine
+        if sim.lees_edwards is None or not e.le_on or sim.domain is None or e.n == 0:
+            return
+        lo, hi = sim.domain
+        Lf = float(hi[e.le_f] - lo[e.le_f])
+        e.le_offset -= np.floor(e.le_offset / Lf) * Lf
+        x = np.asarray(sim.particles.buffers["position"])[:e.n]
+        y = x[:sim.particles.n, e.le_g]
+        self.le_crossings += int(np.count_nonzero((y < lo[e.le_g]) | (y >= hi[e.le_g])))
+        e._le_wrap(x)
 
     def _wrapped(self, x):
         sim = self.sim
@@ -387,20 +492,94 @@ class Parallel:
         return 2.0 * rmax + float(sim.engine.skin) * (1.0 + 1e-9) + 1e-12 * (1.0 + rmax)
 
     def exchange(self):
-        """Migration, ghosts and contact history. After a candidate-list expiry (nothing
-        changed but positions) the incremental compiled exchange; after particles were added,
-        removed or reordered, or before the first step, the full re-distribution."""
+        """Migration, ghosts and contact history (collective). After a candidate-list expiry
+        (nothing changed but positions) the incremental compiled exchange; after particles
+        were added, removed or reordered on some rank, or before the first step, the full
+        re-distribution; and the full one on new cuts when the owned counts drifted apart
+        (see rebalance_tolerance). One all-gather of (owned count, needs the full exchange)
+        decides, so that every rank takes the same path."""
         t0 = _time.perf_counter()
         try:
-            if self.dirty or not self._fast_ok:
+            st = np.array([self.sim.particles.n, 1 if (self.dirty or not self._fast_ok)
+                           else 0], np.int64)
+            allst = np.empty((self.size, 2), np.int64)
+            self.comm.Allgather(st, allst)
+            self.counts = allst[:, 0].copy()
+            if allst[:, 1].any():
                 self._exchange()
                 self.full_exchanges += 1
                 self._tick("exchange_full", t0)
+            elif self._rebalance_due(self.counts):
+                self._rebalance()
+                self._exchange()
+                self.full_exchanges += 1
+                self.rebalances += 1
+                c = np.empty(self.size, np.int64)
+                self.comm.Allgather(np.array([self.sim.particles.n], np.int64), c)
+                self.counts = c
+                self._imbalance_floor = _imbalance(c)
+                self._tick("exchange_rebalance", t0)
             else:
                 self._exchange_fast()
         finally:
             self.exchange_seconds += _time.perf_counter() - t0
         self._fast_ok = True
+
+    # ------------------------------------------------------------------ re-balancing
+    def imbalance(self) -> float:
+        """Owned particles: max over ranks / mean - 1 at the last exchange (0: balanced)."""
+        return _imbalance(self.counts)
+
+    def _rebalance_due(self, counts) -> bool:
+        """The counts drifted more than rebalance_tolerance from the mean, and further than
+        tolerance/2 beyond the imbalance left by the last re-balancing (per-axis quantiles
+        cannot always balance a grid of cells: no re-balancing at every rebuild then)."""
+        tol = self.rebalance_tolerance
+        if tol is None or tol <= 0 or self.decomp is None or self.size < 2:
+            return False
+        imb = _imbalance(counts)
+        return imb > tol and imb > self._imbalance_floor + 0.5 * tol
+
+    def _rebalance(self, bins=4096):
+        """New cuts: on every cut axis the quantiles k / dims of all owned particles' wrapped
+        coordinates, from a global histogram of `bins` bins between the global extremes (two
+        all-reduces), interpolated inside the bin. The rank grid (and so the rule that a
+        Lees-Edwards flow axis is never cut) stays."""
+        D = self.decomp
+        p = self.sim.particles
+        x = self._wrapped(p.position.copy())
+        axes = [a for a in range(3) if D.dims[a] > 1]
+        if not axes:
+            return
+        mm = np.full(2 * len(axes), -np.inf)
+        if p.n:
+            for t, a in enumerate(axes):
+                mm[2 * t] = -x[:, a].min()
+                mm[2 * t + 1] = x[:, a].max()
+        mm = self.allreduce(mm, "max")
+        H = np.zeros((len(axes), bins))
+        for t, a in enumerate(axes):
+            lo_a, hi_a = -mm[2 * t], mm[2 * t + 1]
+            if p.n and np.isfinite(lo_a) and hi_a > lo_a:
+                H[t] = np.histogram(x[:, a], bins, range=(lo_a, hi_a))[0]
+        H = self.allreduce(H.reshape(-1)).reshape(len(axes), bins)
+        cuts = [c.copy() for c in D.cuts]
+        for t, a in enumerate(axes):
+            lo_a, hi_a = -mm[2 * t], mm[2 * t + 1]
+            cum = np.cumsum(H[t])
+            N = cum[-1]
+            if not (N > 0 and hi_a > lo_a):
+                continue
+            w = (hi_a - lo_a) / bins
+            new = []
+            for q in np.arange(1, D.dims[a]) / D.dims[a]:
+                target = q * N
+                k = min(int(np.searchsorted(cum, target)), bins - 1)
+                before = cum[k - 1] if k else 0.0
+                frac = (target - before) / H[t, k] if H[t, k] > 0 else 0.0
+                new.append(lo_a + (k + min(max(frac, 0.0), 1.0)) * w)
+            cuts[a] = np.maximum.accumulate(np.asarray(new, float))
+        self.decomp = Decomposition(D.dims, cuts, D.lo, D.hi, D.periodic)
 
     def _tick(self, name, t0):
         """Add the wall time since t0 to phase `name` (and to phase_cpu the process CPU time
@@ -480,7 +659,9 @@ class Parallel:
         b = p.buffers
         hs = max(e.hsize, 0)
         g = self._geom
-        # 1. wrap, owners, emigrants (sorted by destination), their history rows
+        # 1. wrap (Lees-Edwards first), owners, emigrants (sorted by destination), their
+        # history rows
+        self._le_wrap()
         owner = np.empty(n_old, np.int64)
         X.classify(b["position"], n_old, g["lo"], g["hi"], g["per"], g["cutv"], g["coff"],
                    g["dims"], me, owner)
@@ -672,7 +853,9 @@ class Parallel:
             pk, ph = np.zeros(0, np.int64), np.zeros((0, hs))
             qk, qh = np.zeros(0, np.int64), np.zeros((0, hs))
         hs = ph.shape[1] if ph.ndim == 2 else 0
-        # 2. wrap and find the particles that left our cell
+        # 2. wrap (Lees-Edwards first) and find the particles that left our cell
+        sim._bind()                          # engine rows = the owned particles
+        self._le_wrap()
         x = p.position
         x[:] = self._wrapped(x)
         owner = D.owner(x) if nown else np.zeros(0, np.int64)
@@ -812,6 +995,28 @@ class Parallel:
         self.refresh_seconds += self._tick("refresh_sync", t0) - t0
         return flags
 
+    def prepare_output(self):
+        """Collective: make the distribution current (the full or incremental exchange, on
+        every rank if any rank has changed particles or an expired candidate list) before
+        gathering a restart point or a snapshot."""
+        e = self.sim.engine
+        if self.active and self.allreduce(1.0 if (self.dirty or e.needs_rebuild) else 0.0,
+                                          "max"):
+            self.exchange()
+
+    def sync_ghosts(self):
+        """Collective: the ghosts' rows get their owners' current state. Needed before a
+        force evaluation outside the step loop (recorded contacts for output, forces after a
+        change): a step ends with the last half kick, which every rank applies to its ghosts
+        with its part of their forces only; the step loop overwrites them after the next
+        drift, a force pass between runs must not see them."""
+        if not self.active:
+            return
+        if self.allreduce(1.0 if self.dirty else 0.0, "max"):
+            self.exchange()                  # the ghost layout is stale somewhere
+        else:
+            self.refresh_ghosts(False, 0)
+
     # ------------------------------------------------------------------ the loop
     def run_block(self, nsteps, record):
         """nsteps steps in lockstep with the other ranks; returns the steps done."""
@@ -819,10 +1024,13 @@ class Parallel:
         if not self.active:
             self.setup()
         t0 = _time.perf_counter()
-        go = self.allreduce(1.0 if (self.dirty or e.needs_rebuild) else 0.0, "max")
+        go, stale = self.allreduce([1.0 if (self.dirty or e.needs_rebuild) else 0.0,
+                                    0.0 if e.forces_valid else 1.0], "max")
         self._tick("block_start", t0)
         if go:
             self.exchange()
+        elif stale:
+            self.refresh_ghosts(False, 0)    # forces outside the loop need current ghosts
         if not e.forces_valid:
             e.compute_forces(record=False)
         done = 0
@@ -885,8 +1093,10 @@ class Parallel:
         contacts of its particles), with i/j as particle ids (j = -k-1 for wall k)."""
         sim = self.sim
         c = sim.engine.contacts() if sim.engine.recorded else None
-        if c is None:
+        # the same decision on every rank (the ghost sync is collective)
+        if self.allreduce(0.0 if c is not None else 1.0, "max"):
             sim._prepare()
+            self.sync_ghosts()
             sim.engine.compute_forces(record=True)
             self._walls_summed = False
             self.sum_walls()
