@@ -284,8 +284,7 @@ def save_restart(sim, path) -> Path:
         return path                  # MPI before the first run: every rank has it all
     if par is not None and par.active:
         # MPI: rank 0 writes the whole system (particles in id order, each contact once)
-        if par.dirty or e.needs_rebuild:
-            par.exchange()
+        par.prepare_output()         # collective: every rank takes the same path
         P = par.gather_particles(root=0)
         hist = par.gather_history(P, root=0)
         if par.rank != 0:
