@@ -1,31 +1,51 @@
-"""granular_jet: a granular jet falling onto a rough inclined plane, and its granular jump.
+"""granular_jet: a granular jet falling onto a rough inclined plane, and its steady granular jump.
 
 After Johnson & Gray (2011), "Granular jets and hydraulic jumps on an inclined plane",
 J. Fluid Mech. 675:87-116, and the MercuryDPM review (Thornton et al.), Figure 2. A jet of glass
 beads (d = 2 mm +-5 %, t_c = 0.5 ms, e = 0.8, mu = 0.5, dt = t_c/25) falls vertically (in the
-lab frame) onto a plane inclined at 16 deg with a rough base (a disordered monolayer of fixed
+lab frame) onto a plane inclined at 17 deg with a rough base (a disordered monolayer of fixed
 beads of the same size, :class:`pydpm.geometry.Chute` with gravity rotated; x downslope, y
-across, z normal to the plane). The jet is a dense plug inflow (:class:`LatticeJet`: discs of
-beads on a hexagonal lattice, solid fraction ~0.45, radius R_j = 3.5 d, 12 d above the impact
-point, speed w0 = 1.25 m/s along the lab vertical), so it hits the plane at 74 deg to it with a
-downslope velocity component. The impact spreads the beads in a fast layer, supercritical
-(Froude number F > 1) around and mostly downslope of the jet's axis; all around it the flow
-becomes subcritical (F < 1) across a granular jump, the F = 1 contour, which in the full mode
-is closed around the impact: its head lies within the jet's footprint (F is tiny upslope, where
-gravity stops the layer and a ridge forms), its tail on the centre line downslope, its sides
-about 6 d from the centre line. Across the tail the flow thickens (h ~4.4 d -> ~5 d) and F
-drops from ~1.3 to 0.2-0.4: a jump, not just a deceleration.
+across, z normal to the plane). The plane (52 d x 32 d) is open on all four edges: no back wall
+at the upper end, beads are deleted just inside the upper and side edges and beyond the lower
+edge (the Chute's outflow), so whatever the jet brings can leave, as it leaves Johnson & Gray's
+plane. The jet is a dense plug inflow (:class:`LatticeJet`: discs of beads on a hexagonal
+lattice, solid fraction ~0.45, radius R_j = 3.5 d, 12 d above the impact point, which is 12 d
+below the upper edge, speed w0 = 1.25 m/s along the lab vertical, 15,000 beads/s = 0.157 kg/s),
+so it hits the plane at 73 deg to it with a downslope velocity component. The impact spreads
+the beads in a fast, thin layer, supercritical (Froude number F > 1) around and mostly downslope
+of the jet's axis; all around it the flow becomes subcritical (F < 1) across a granular jump,
+the F = 1 contour, closed around the impact: its head within the jet's footprint (upslope
+gravity stops the layer), its tail ~10 d downslope on the centre line, its sides ~8 d from the
+centre line. Across the tail the flow slows (F ~1.7 -> 0.2-0.4) and thickens (h ~3.6 d inside,
+~4.2 d just beyond, ~4.5 d 10-20 d further down) until it thins and accelerates over the open
+lower edge.
 
-Choice of slope and jet speed (trial runs, 2026-12-13): at 20 deg and w0 = 1.5 m/s the fast
-layer stays supercritical down a 36 d plane (open horseshoe); at 17 deg (w0 1-1.5 m/s) and at
-20 deg on a twice-as-coarse base the F = 1 contour closes 12-31 d below the impact, but with a
-weak contrast (F 0.8-0.95 beyond the tail, the layer thinning); at 16 deg with w0 = 1.25 m/s
-it closes with a thickening and F ~0.2 beyond. w0 = 2 m/s blows up (overlaps > r/2 at
-t_c = 0.5 ms; a stiffer contact would need a smaller time step). At 16 deg the subcritical
-flow around the jump does not carry the whole inflow away: the bed on the plane keeps growing
-(11,500 beads at 1.5 s and rising) and the jump creeps towards the impact (tail ~18 d below the
-impact at 0.6-0.8 s, ~7-9 d at 1.2-1.5 s): the quasi-steady teardrop of the paper is
-approached only transiently, in the paper's "blunted" direction.
+Steady state. The run is cut into windows of 0.25 s; in each the fields are averaged and the
+jump located (head, tail, half-width), and the beads on the plane and the beads inserted and
+deleted are counted (history figure). After ~3 s the outflow over the edges equals the inflow
+and the jump stops moving; :func:`steadiness` reports the drift over the last three windows
+(3.25-4.0 s, over which the result fields are averaged), printed and in the figure.
+
+Why these levers (trial runs, 2026-12-13). At 16 deg on a 64 d x 40 d plane with a back wall at
+the upper end (the previous full mode) the jump was closed with a thickening across the tail
+(4.4 -> 5 d) but not steady: the subcritical flow outside the jump (16-18 deg is close to the
+slope below which a layer of these beads on this base stops: it decelerates) could not carry
+the inflow to the edges, a deposit grew against the back wall and downslope (11,500 beads on
+the plane at 1.5 s and rising) and the tail crept from ~18 d to ~7 d below the impact. Opening
+the upper end alone does not help in the available time: on the 64 d x 40 d plane at 17 and 18
+deg the outflow reached only 72 and 76 % of the inflow at 1.5 s (10,000 and 9,200 beads,
+growing 4,000/s; relaxation time N / (d outflow / dN) ~1 s, steady after ~5 s, beyond the hour
+on this machine), the tail still creeping (22 -> 10 d and 33 -> 13 d). A smaller open plane
+drains faster: on 44 d x 32 d (impact 32 d above the lower edge) 17 and 18 deg are steady from
+~2 s (3,900 / 3,500 beads, tail 14.4 / 17.9 d below the impact, 10 min wall), but the outer
+layer is then thin (~3 d) and set by the nearby edges: F falls across the tail (to ~0.5 / 0.65)
+by deceleration and sideways spreading with no thickening (h 3.3 -> 3.1 d): a teardrop without a
+depth step. 52 d x 32 d (40 d of plane below the impact) is the compromise: steady from ~3 s,
+with the outer flow thick enough to show the thickening across the tail. (16 deg on the same
+plane was still drifting at 2.25 s, the tail -1 d and the count +3 % per window.) Faster jets
+(w0 = 2 m/s) blow up at this contact stiffness (overlaps > r/2). The edges still matter: over
+the lower edge the flow passes through F = 1 again (the last 3 d are left out of the search), and
+the jump's size depends on the plane's size through the depth of the outer flow.
 
 Coarse-graining (:mod:`pydpm.cg`): Lucy function of cutoff 1.5 d on an XYZ grid (spacing d in x
 and y, d/2 in z, 10 d high), of the beads on the plane (free, and not part of the falling
@@ -39,19 +59,26 @@ first point where F falls through one (linear interpolation).
 
 Figures: ``showcase_jet_maps.png`` (h, |u| with streamlines, F with the F = 1 contour),
 ``showcase_jet_centreline.png`` (h and F along the centre line, jumps marked),
-``showcase_jet_history.png`` (beads on the plane and jump positions against time, from
-instantaneous fields). VTK: ``granular_jetParticle.pvd`` for ParaView. ``jet_fields.npz``.
+``showcase_jet_history.png`` (beads on the plane, inflow and outflow, jump head, tail and
+half-width against time, from the window-averaged fields, with the steadiness numbers). VTK:
+``granular_jetParticle.pvd`` for ParaView. ``jet_fields.npz``.
 
 Scale. Johnson & Gray's DPM jet (the review's Figure 2) has about 500,000 particles; the full
-mode here has 11,500 beads on a 64 d x 40 d plane at the end (about 40 times fewer; 22,500
-inserted in 1.5 s) with a jet of radius 3.5 d, so the supercritical region is ~9 d long and
-~12 d wide instead of hundreds of d: the same structure, coarsely resolved.
+mode here has ~5,600 beads on the plane in the steady state (about 90 times fewer; ~60,000
+inserted in 4 s, plus ~970 fixed base beads) with a jet of radius 3.5 d, so the supercritical
+region is ~10 d long and ~16 d wide instead of hundreds of d: the same structure, coarsely
+resolved.
 
-Full mode (default): 1.5 s simulated (75,000 steps); measured runtime FULL_MODE_RUNTIME.
-Result (fields averaged over 1.0-1.5 s): core F = 1.5 at x_i + 4.5 d; F = 1 at x_i + 0.6 d
-(head, F 1.21 -> 0.97), at x_i + 8.7 d (tail, F 1.03 -> 0.88; mean F 0.41 over the next 10 d,
-0.18 over 20-40 d below the impact) and 5.7 d to the sides; see docs/showcase_jet_chute.md.
-``--test`` (= ``--reduced``): 40 d x 26 d plane, R_j = 3 d, w0 = 1 m/s, 0.6 s, ~20 s CPU
+Full mode (default): 4.0 s simulated (200,000 steps); measured runtime FULL_MODE_RUNTIME.
+Result (fields averaged over 3.25-4.0 s): core F = 1.82 at x_i + 5.5 d; F = 1 at x_i + 0.1 d
+(head, F 1.11 -> 0.85), at x_i + 9.9 d (tail, F 1.08 -> 0.84) and 7.7 d to the sides; mean F
+1.59 between head and tail (h 3.75 d), 0.40 over 1-8 d beyond the tail (h 4.15 d), 0.21 over
+8-20 d beyond (h 4.37 d), 0.49 upslope of the head, 0.62 beyond the sides. Steadiness over the
+last three windows (3.25-4.0 s): tail spread 0.4 d, head 0.1 d, half-width 0.6 d; beads on the
+plane 5,590 (spread 1.4 %, drift +0.4 % per window); outflow / inflow 1.002. See
+docs/showcase_jet_chute.md.
+``--test`` (= ``--reduced``): the same open plane at 17 deg, 36 d x 26 d, R_j = 3 d, w0 = 1
+m/s, 0.8 s (still filling: the count grows ~5 % per 0.1 s window), ~22 s CPU
 (tests/test_showcase_jet_chute.py asserts F > 1 inside and < 1 beyond the jump on it).
 ``--smoke``: a few seconds, checks that everything runs.
 
@@ -74,17 +101,16 @@ try:
 except ImportError:  # run as a script from the demos folder
     from _common import parse
 
-FULL_MODE_RUNTIME = ("1238 s wall (20.6 min; 255 s CPU), measured 2026-12-13 on the shared "
-                     "2-core machine, nice -n 10, load average 6-9 (other jobs, including the "
-                     "full drum run d40)")
+FULL_MODE_RUNTIME = ("900 s wall (15.0 min; 385 s CPU), measured 2026-12-13 on the shared "
+                     "2-core machine, nice -n 10, load average 3.4-6.8 (other jobs)")
 
 D = 2e-3            # bead diameter (m)
 G = 9.81
 
-FULL = dict(angle=16.0, length=64, width=40, x_jet=14, r_jet=3.5, w0=1.25,
-            t_end=1.5, t_avg=0.5, every=0.1)
-TEST = dict(angle=16.0, length=40, width=26, x_jet=10, r_jet=3.0, w0=1.0,
-            t_end=0.6, t_avg=0.25, every=0.1)
+FULL = dict(angle=17.0, length=52, width=32, x_jet=12, r_jet=3.5, w0=1.25, open_top=True,
+            t_end=4.0, t_avg=0.75, every=0.25, n_steady=3)
+TEST = dict(angle=17.0, length=36, width=26, x_jet=10, r_jet=3.0, w0=1.0, open_top=True,
+            t_end=0.8, t_avg=0.3, every=0.1)
 REDUCED = TEST        # --reduced and --test are the same run
 SMOKE = dict(angle=20.0, length=16, width=12, x_jet=6, r_jet=2.0, w0=1.0,
              t_end=0.03, t_avg=0.015, every=0.015)
@@ -153,11 +179,13 @@ class LatticeJet:
 
 
 def build(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
-          tc=5e-4, e=0.8, mu=0.5, steps_per_tc=25, seed=11, base_d=1.0, h_jet=12.0, **_):
+          tc=5e-4, e=0.8, mu=0.5, steps_per_tc=25, seed=11, base_d=1.0, h_jet=12.0,
+          open_top=False, **_):
     """Inclined rough plane with a jet. Lengths in bead diameters, ``w0`` (m/s) the speed of
     the jet along the lab vertical at insertion (``h_jet`` d above the plane, 12 by default),
     ``base_d`` the diameter of the fixed base beads in bead diameters (basal roughness).
-    Returns (sim, chute, jet, side deletion, info)."""
+    ``open_top``: no back wall at the upper end x = 0, beads leaving there are deleted (the
+    plane open on all four edges). Returns (sim, chute, jet, edge deletion, info)."""
     r = 0.5 * D
     species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
                                   tangential=laws.SlidingFriction())
@@ -184,7 +212,11 @@ def build(angle=20.0, length=50, width=36, x_jet=14, r_jet=3.5, w0=1.5,
     sim.every(jet, every=jet.period)
     # remove beads just before they touch the side walls (an open plane, not a channel)
     margin = 1.05 * sizes.r_max
-    sides = DeletionBoundary(box=((-1.0, margin, -1.0), (L + 1.0, W - margin, 1.0)),
+    x_lo = -1.0
+    if open_top:
+        sim.remove_wall(next(w for w in chute.walls if w.name == "back"))
+        x_lo = margin
+    sides = DeletionBoundary(box=((x_lo, margin, -1.0), (L + 1.0, W - margin, 1.0)),
                              every_steps=100)
     sim.boundaries.append(sides)
     info = dict(angle=angle, length=length, width=width, x_jet=x_jet, r_jet=r_jet, w0=w0,
@@ -323,6 +355,24 @@ def analyse(fields, sim, chute, info):
                 half_width=0.5 * (y_plus - y_minus))
 
 
+def steadiness(hist, windows=3):
+    """Drift of the run over its last ``windows`` averaging windows: the spread (max - min) of
+    the jump's head and tail positions and half-width (d), the spread of the number of beads on
+    the plane relative to its mean and its linear drift per window (fractions), the outflow
+    over the inflow. NaN entries (no crossing found) make the spread NaN."""
+    k = min(windows, len(hist["t"]))
+    last = lambda key: np.asarray(hist[key][-k:], float)
+    n = last("n")
+    hw = 0.5 * (last("y_plus") - last("y_minus"))
+    slope = np.polyfit(np.arange(k), n, 1)[0] if k > 1 else float("nan")
+    return dict(windows=k, tail_range=float(np.ptp(last("x_tail")) / D),
+                head_range=float(np.ptp(last("x_jump")) / D),
+                width_range=float(np.ptp(hw) / D),
+                n_mean=float(n.mean()), n_spread=float(np.ptp(n) / n.mean()),
+                n_drift=float(slope / n.mean()),
+                out_in=float(last("outflow").sum() / last("inflow").sum()))
+
+
 def plot(res, info, hist, out):
     import matplotlib
     matplotlib.use("Agg")
@@ -386,18 +436,38 @@ def plot(res, info, hist, out):
     plt.close(fig)
     # history
     if len(hist["t"]) > 1:
-        fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
-        ax[0].plot(hist["t"], hist["n"])
+        t = np.asarray(hist["t"])
+        tw = t - 0.5 * np.diff(np.r_[0.0, t])          # window centres
+        fig, ax = plt.subplots(1, 3, figsize=(15, 3.9))
+        ax[0].plot(t, hist["n"], "o-", ms=3, color="k")
         ax[0].set_xlabel("time (s)")
-        ax[0].set_ylabel("beads on the plane")
-        ax[1].plot(hist["t"], (np.asarray(hist["x_jump"]) / D - xi), "o-", ms=3,
-                   label="head (upslope end)")
-        ax[1].plot(hist["t"], (np.asarray(hist["x_tail"]) / D - xi), "s-", ms=3,
-                   label="downslope (teardrop tail)")
-        ax[1].legend(fontsize=8)
+        ax[0].set_ylabel("beads on the plane (end of window)")
+        ax[0].set_ylim(0, None)
+        ax[1].plot(tw, hist["inflow"], "o-", ms=3, label="inflow (jet)")
+        ax[1].plot(tw, hist["outflow"], "s-", ms=3, label="outflow (deleted at the edges)")
         ax[1].set_xlabel("time (s)")
-        ax[1].set_ylabel("jump position x - x_i (d), centre line")
-        ax[1].set_title("instantaneous fields (noisy)")
+        ax[1].set_ylabel("beads / s (window)")
+        ax[1].set_ylim(0, None)
+        ax[1].legend(fontsize=8)
+        hw = 0.5 * (np.asarray(hist["y_plus"]) - np.asarray(hist["y_minus"])) / D
+        ax[2].plot(tw, np.asarray(hist["x_jump"]) / D - xi, "o-", ms=3, label="head x - x_i")
+        ax[2].plot(tw, np.asarray(hist["x_tail"]) / D - xi, "s-", ms=3, label="tail x - x_i")
+        ax[2].plot(tw, hw, "^-", ms=3, label="half-width (sides)")
+        ax[2].legend(fontsize=8)
+        ax[2].set_xlabel("time (s, window centre)")
+        ax[2].set_ylabel("F = 1 contour position (d)")
+        ax[2].set_title(f"fields averaged over {hist['window']:.2f} s windows", fontsize=10)
+        st = hist.get("steady")
+        if st:
+            ax[0].set_title(f"last {st['windows']} windows: count {st['n_spread'] * 100:.1f} % "
+                            f"spread", fontsize=10)
+            ax[1].set_title(f"outflow / inflow {st['out_in']:.2f} (last {st['windows']} "
+                            f"windows)", fontsize=10)
+            ax[2].set_title(f"{hist['window']:.2f} s windows; last {st['windows']}: tail "
+                            f"+-{0.5 * st['tail_range']:.1f} d, head +-{0.5 * st['head_range']:.1f}"
+                            f" d, sides +-{0.5 * st['width_range']:.1f} d", fontsize=9)
+            for a in ax:
+                a.axvspan(t[-st['windows']] - hist["window"], t[-1], color="0.9", zorder=0)
         fig.tight_layout()
         paths["history"] = os.path.join(out, "showcase_jet_history.png")
         fig.savefig(paths["history"], dpi=110)
@@ -426,30 +496,48 @@ def main(argv=None):
                        mask=lambda s: on_plane(s, info), average="time",
                        t_min=t_end - t_avg, contacts=False)
     sim.writers.append(rcg)
-    inst = cg.CG(grid, func)
-    hist = dict(t=[], n=[], x_jump=[], x_tail=[])
+    # history: fields averaged over consecutive windows of ``every`` s (one RuntimeCG per
+    # window, attached for that window only), the beads on the plane, the beads inserted and
+    # deleted (outflow over the edges) in each window
+    hist = dict(t=[], n=[], x_jump=[], x_tail=[], y_plus=[], y_minus=[], fr_core=[],
+                inflow=[], outflow=[])
+    removed = lambda: sides.n_removed + (chute.outflow.n_removed if chute.outflow else 0)
+    n_in0, n_out0 = jet.n_inserted, removed()
     nblk = max(1, int(round(t_end / every)))
     for k in range(nblk):
+        win = cg.RuntimeCG(grid, func, every=max(sim.dt, every / 10),
+                           mask=lambda s: on_plane(s, info), average="time",
+                           t_min=sim.time + 0.5 * sim.dt, contacts=False)
+        sim.writers.append(win)
         sim.run(time=t_end / nblk, progress=False)
-        p = sim.particles
-        f = inst.evaluate(p.position, p.velocity, p.mass, p.radius, mask=on_plane(sim, info))
-        r = analyse(f, sim, chute, info)
+        sim.writers.remove(win)
+        r = analyse(win.average, sim, chute, info)
         hist["t"].append(sim.time)
-        hist["n"].append(int((p.fixed == 0).sum()))
-        hist["x_jump"].append(r["x_jump"])
-        hist["x_tail"].append(r["x_tail"])
+        hist["n"].append(int(on_plane(sim, info).sum()))
+        for key in ("x_jump", "x_tail", "y_plus", "y_minus", "fr_core"):
+            hist[key].append(r[key])
+        n_in, n_out = jet.n_inserted, removed()
+        hist["inflow"].append((n_in - n_in0) / (t_end / nblk))
+        hist["outflow"].append((n_out - n_out0) / (t_end / nblk))
+        n_in0, n_out0 = n_in, n_out
         if not args.quiet:
-            print(f"t = {sim.time:5.3f} s  beads {hist['n'][-1]:6d}  inserted {jet.n_inserted}"
-                  f"  F = 1 at x_i {(r['x_jump'] - info['impact'][0]) / D:+5.1f} d (head), "
-                  f"x_i {(r['x_tail'] - info['impact'][0]) / D:+5.1f} d (tail)  "
-                  f"[{time.time() - t0:.0f} s]", flush=True)
+            xi = info["impact"][0]
+            print(f"t = {sim.time:5.3f} s  on plane {hist['n'][-1]:6d}  in {hist['inflow'][-1]:6.0f}"
+                  f"/s out {hist['outflow'][-1]:6.0f}/s  F = 1 at x_i "
+                  f"{(r['x_jump'] - xi) / D:+5.1f} d (head), x_i {(r['x_tail'] - xi) / D:+5.1f} d"
+                  f" (tail), half-width {0.5 * (r['y_plus'] - r['y_minus']) / D:4.1f} d, core F "
+                  f"{r['fr_core']:.2f}  [{time.time() - t0:.0f} s]", flush=True)
+    hist["window"] = t_end / nblk
+    hist["steady"] = steadiness(hist, par.get("n_steady", 3)) if nblk > 1 else None
     res = analyse(rcg.average, sim, chute, info)
     np.savez(os.path.join(args.out, "jet_fields.npz"), x=res["x"], y=res["y"], h=res["h"],
              u=res["u"], fr=res["fr"], h_c=res["h_c"], fr_c=res["fr_c"],
              impact=info["impact"], x_jump=res["x_jump"], x_tail=res["x_tail"],
              x_core=res["x_core"], y_plus=res["y_plus"], y_minus=res["y_minus"],
              t=np.asarray(hist["t"]), n=np.asarray(hist["n"]),
-             x_jump_t=np.asarray(hist["x_jump"]), x_tail_t=np.asarray(hist["x_tail"]))
+             x_jump_t=np.asarray(hist["x_jump"]), x_tail_t=np.asarray(hist["x_tail"]),
+             y_plus_t=np.asarray(hist["y_plus"]), y_minus_t=np.asarray(hist["y_minus"]),
+             inflow_t=np.asarray(hist["inflow"]), outflow_t=np.asarray(hist["outflow"]))
     paths = plot(res, info, hist, args.out)
     s = dict(x_jump_d=(res["x_jump"] - info["impact"][0]) / D,
              x_tail_d=(res["x_tail"] - info["impact"][0]) / D,
@@ -458,7 +546,7 @@ def main(argv=None):
              fr_outside=res["fr_outside"], n_final=hist["n"][-1], inserted=jet.n_inserted,
              not_placed=jet.n_failed, runtime=time.time() - t0,
              cpu=time.process_time() - c0, x_core_d=(res["x_core"] - info["impact"][0]) / D,
-             fr_core=res["fr_core"], fr_side=res["fr_side"])
+             fr_core=res["fr_core"], fr_side=res["fr_side"], steady=hist["steady"])
     if not args.quiet:
         print(f"Froude number F = 1 (the jump) on the centre line, from the supercritical core "
               f"at x_i {s['x_core_d']:+.1f} d (F = {s['fr_core']:.2f}): head at x_i "
@@ -469,6 +557,13 @@ def main(argv=None):
               f"{s['fr_side'][3]:.2f}); {s['n_final']} beads on the plane, {s['inserted']} "
               f"inserted ({s['not_placed']} not placed); {s['runtime']:.0f} s wall, "
               f"{s['cpu']:.0f} s CPU")
+        st = hist["steady"]
+        if st:
+            print(f"steadiness over the last {st['windows']} windows of {hist['window']:.2f} s: "
+                  f"tail spread {st['tail_range']:.1f} d, head {st['head_range']:.1f} d, "
+                  f"half-width {st['width_range']:.1f} d; beads on the plane {st['n_mean']:.0f}"
+                  f" (spread {100 * st['n_spread']:.1f} %, drift {100 * st['n_drift']:+.1f} % "
+                  f"per window); outflow / inflow {st['out_in']:.3f}")
     return sim, res, s, paths
 
 

@@ -47,6 +47,32 @@ def test_jump_locator_synthetic_profile():
     assert jet.locate_jump(x, fr3, xi, -1)[0] == pytest.approx(0.021 - 0.001 / 1.5, abs=1e-9)
 
 
+def test_steadiness_of_a_synthetic_history():
+    """The full mode's steadiness numbers on a made-up history: the spreads over the last
+    three windows (not the earlier, drifting ones), the relative count spread and drift, the
+    outflow over the inflow."""
+    D = jet.D
+    xi = 0.0
+    hist = dict(t=[0.25, 0.5, 0.75, 1.0, 1.25],
+                n=[1000, 3000, 3900, 4000, 4100],
+                x_jump=[xi + 0.1 * D] * 5,
+                x_tail=[xi + 30 * D, xi + 20 * D, xi + 15 * D, xi + 14 * D, xi + 15.5 * D],
+                y_plus=[10 * D] * 4 + [10.5 * D], y_minus=[-10 * D] * 5,
+                inflow=[15000.0] * 5, outflow=[5000.0, 10000.0, 14000.0, 15000.0, 16000.0])
+    st = jet.steadiness(hist, 3)
+    assert st["windows"] == 3
+    assert st["tail_range"] == pytest.approx(1.5, abs=1e-9)
+    assert st["head_range"] == pytest.approx(0.0, abs=1e-9)
+    assert st["width_range"] == pytest.approx(0.25, abs=1e-9)       # half-width 10 -> 10.25 d
+    assert st["n_mean"] == pytest.approx(4000.0)
+    assert st["n_spread"] == pytest.approx(200 / 4000)
+    assert st["n_drift"] == pytest.approx(100 / 4000)              # +100 beads per window
+    assert st["out_in"] == pytest.approx(45000 / 45000)
+    # a missing crossing makes the spread NaN (not steady), not a small number
+    hist["x_tail"][-1] = float("nan")
+    assert np.isnan(jet.steadiness(hist, 3)["tail_range"])
+
+
 def _two_state_plane(x0_d=8.0, h_slow_d=6.0, u_slow=0.05, u_fast=1.0):
     """A real plane of the jet demo (its rough base, gravity and domain) carrying, upslope of
     x0, a block of beads h_slow deep moving slowly and, downslope of x0, a single fast layer:
@@ -103,11 +129,13 @@ def test_jump_located_on_real_cg_fields_of_a_known_jump():
 
 def test_real_jet_supercritical_inside_subcritical_beyond_the_jump(tmp_path):
     """A real (reduced) jet run, ``d41 --test``: a jet of radius 3 d at 1 m/s onto a rough
-    plane at 16 deg, 0.6 s, fields averaged over the last 0.25 s (measured: core F = 1.69 at
-    x_i + 5.5 d; the F = 1 crossings 0.7 d downslope of the jet axis (head), 16.4 d downslope
-    (tail) and 6-7 d to either side; F 0.5-0.8 beyond the tail, < 0.6 upslope of the head;
-    ~18 s CPU). The Froude number is above one inside the jump and below one outside it on
-    the centre line downslope and upslope and across the slope."""
+    plane at 17 deg open on all four edges (36 d x 26 d), 0.8 s, fields averaged over the last
+    0.3 s (measured: core F = 1.83 at x_i + 5.5 d; the F = 1 crossings 0.7 d downslope of the
+    jet axis (head), 13.3 d downslope (tail) and 6.6 d to either side; mean F 0.72 over 1-8 d
+    beyond the tail, 0.39 upslope of the head, 0.60 beyond the sides; ~22 s CPU). The Froude
+    number is above one inside the jump and below one outside it on the centre line downslope
+    and upslope and across the slope. (The full mode runs to a steady state; this reduced run
+    is still filling the plane, which does not change the sign of F - 1 on either side.)"""
     D = jet.D
     sim, res, s, _ = jet.main(["--test", "--quiet", "--out", str(tmp_path)])
     x, fr_c = res["x"], res["fr_c"]
