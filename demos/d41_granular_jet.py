@@ -16,7 +16,7 @@ the beads in a fast, thin layer, supercritical (Froude number F > 1) around and 
 of the jet's axis; all around it the flow becomes subcritical (F < 1) across a granular jump,
 the F = 1 contour, closed around the impact: its head within the jet's footprint (upslope
 gravity stops the layer), its tail ~10 d downslope on the centre line, its sides ~8 d from the
-centre line. Across the tail the flow slows (F ~1.7 -> 0.2-0.4) and thickens (h ~3.6 d inside,
+centre line. Across the tail the flow slows (F ~1.7 -> 0.2-0.4) and thickens (h ~3.75 d inside,
 ~4.2 d just beyond, ~4.5 d 10-20 d further down) until it thins and accelerates over the open
 lower edge.
 
@@ -30,8 +30,8 @@ Why these levers (trial runs, 2026-12-13). At 16 deg on a 64 d x 40 d plane with
 the upper end (the previous full mode) the jump was closed with a thickening across the tail
 (4.4 -> 5 d) but not steady: the subcritical flow outside the jump (16-18 deg is close to the
 slope below which a layer of these beads on this base stops: it decelerates) could not carry
-the inflow to the edges, a deposit grew against the back wall and downslope (11,500 beads on
-the plane at 1.5 s and rising) and the tail crept from ~18 d to ~7 d below the impact. Opening
+the inflow to the edges, material accumulated on the plane (11,500 beads at 1.5 s and
+rising) and the tail crept from ~18 d to ~7 d below the impact. Opening
 the upper end alone does not help in the available time: on the 64 d x 40 d plane at 17 and 18
 deg the outflow reached only 72 and 76 % of the inflow at 1.5 s (10,000 and 9,200 beads,
 growing 4,000/s; relaxation time N / (d outflow / dN) ~1 s, steady after ~5 s, beyond the hour
