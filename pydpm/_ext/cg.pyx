@@ -349,7 +349,9 @@ def line_sum(const double[:, ::1] a, const double[:, ::1] b, const double[:, ::1
     cdef double g[3]
     cdef double Pe[3]
     cdef double I, xmin, xmax, L, AA, c2 = cutoff * cutoff
+    cdef double pc[5]
     cdef bint ok, more
+    poly_coef(ftype, cutoff, pc)
     with nogil:
         strides(d, gn, stride)
         for q in range(n):
@@ -364,6 +366,20 @@ def line_sum(const double[:, ::1] a, const double[:, ::1] b, const double[:, ::1
                 if not index_range(xmin, xmax, cutoff, gmin[k], gh[k], gn[k], &lo[k], &hi[k]):
                     ok = False
             if not ok:
+                continue
+            if d == 1:
+                # piece by piece (seg1): free of the cancellation of the antiderivative
+                # differences for short (nearly perpendicular) segments
+                for i in range(lo[0], hi[0] + 1):
+                    xmin = gmin[0] + i * gh[0]
+                    I = norm * seg1(ftype, xmin - xa[0], xmin - xa[0] + dv[0], cutoff, width,
+                                    pc, want_grad, g)
+                    if I != 0.0:
+                        for m in range(nv):
+                            out[i, m] += val[q, m] * I
+                    if want_grad and g[0] != 0.0:
+                        for m in range(nv):
+                            grad[i, m, dims[0]] += val[q, m] * norm * g[0]
                 continue
             L = sqrt(L)
             for k in range(d):
