@@ -17,7 +17,8 @@ from cython.parallel cimport prange
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
-                              TANG_MINDLIN, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
+                              TANG_MINDLIN, TANG_NONE, TANG_SLIDING, P_KN, P_GN, P_KT, P_GT,
+                              P_MUS, P_MUD, P_FLOOR, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
                               L_ADHESION, NLAW, NPARAM, P_RANGE, H_TAN, H_ROLL, H_TOR,
                               H_PLASTIC, H_BOND, H_SIZE, NLAY, LAY_PRED, NREC, R_FN, R_FT,
                               R_EEL)
@@ -1789,7 +1790,9 @@ cdef class Engine:
             # either way).
             early = self.far_fraction >= 0.3
             nfar = 0
-            if early:
+            if fast_ok(&c):
+                nfar = pairs_fast(&c, f, t, P)
+            elif early:
                 for k in range(P):
                     i = cpi[k]
                     q = cpj[k]
@@ -2135,6 +2138,291 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
             for a in range(3):
                 c.pfl[3 * k + a] = out[a]
     return 1
+
+
+# ---- the pair loop of the common scene: linear normal force, sliding friction or none --------
+# `pairs_fast` gives the same numbers as the generic path (pair_one + contact_force), operation
+# for operation, for scenes where every species pair has the linear normal law, sliding
+# friction (or no tangential part) and no rolling, torsion, adhesion or interaction range, no
+# Lees-Edwards shift and no records are due (`fast_ok`). It reads the scene's constants once,
+# scatters each contact straight into F and T (no per-pair buffer) and has no per-pair tests
+# of law ids; with the dashpot predictor, the point value serves every contact whose step
+# window meets no contact edge (the window cases call normal_force as the generic path does).
+cdef inline bint fast_ok(Ctx* c) noexcept nogil:
+    cdef int a
+    cdef const int* lw
+    cdef const double* prm
+    if c.record or c.le_on or c.rows:
+        return False
+    if c.pred and not c.dt > 0.0:
+        return False
+    for a in range(c.S * c.S):
+        lw = c.law + a * NLAW
+        prm = c.par + a * NPARAM
+        if lw[L_NORMAL] != NORMAL_LINEAR or lw[L_ROLLING] != 0 or lw[L_TORSION] != 0 \
+                or lw[L_ADHESION] != 0:
+            return False
+        if lw[L_TANGENTIAL] != TANG_NONE and (lw[L_TANGENTIAL] != TANG_SLIDING
+                                              or c.lay[H_TAN] < 0):
+            return False
+        if prm[P_RANGE] != 0.0:
+            return False
+    return True
+
+
+cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
+    """Every candidate pair of a `fast_ok` scene, scattered into f and t (serial). Returns
+    the number of candidates not interacting."""
+    cdef const double* x = c.x
+    cdef const double* v = c.v
+    cdef const double* w = c.w
+    cdef const double* vd = c.vd
+    cdef const double* wd = c.wd
+    cdef const double* r = c.r
+    cdef const double* im = c.im
+    cdef const unsigned char* fixed = c.fixed
+    cdef const int* pi = c.pi
+    cdef const int* pj = c.pj
+    cdef const int* sp = c.sp
+    cdef const signed char* img = c.img
+    cdef double* phist = c.phist
+    cdef const double* par = c.par
+    cdef const int* law = c.law
+    cdef int hstride = c.hstride, hs = c.hs, toff = c.lay[H_TAN], S = c.S
+    cdef int anyper = c.anyper, pred = c.pred, spin = c.spin
+    cdef double L0 = c.L[0], L1 = c.L[1], L2 = c.L[2]
+    cdef double dt = c.dt, maxov = c.maxov, er = c.edge_reach, hdt2 = 0.5 * dt * dt
+    cdef const double* prm = par
+    cdef int tang = law[L_TANGENTIAL] != TANG_NONE
+    cdef double kn = prm[P_KN], gn = prm[P_GN], kt = prm[P_KT], gt = prm[P_GT]
+    cdef double mus = prm[P_MUS], mud = prm[P_MUD], flo = prm[P_FLOOR]
+    cdef int k, i, j, a, nfar = 0, si = 0
+    cdef double d0, d1, d2, dist2, dist, rsum, delta, rmin, m, n0, n1, n2, ai, aj
+    cdef double vr0, vr1, vr2, vn, vnd, fn, imi, imj, meff, rate_h, rate_d, rp, rn, afn
+    cdef double s0, s1, s2, f0, f1, f2, ff, sc, len0, len1, sn, tq0, tq1, tq2
+    cdef double q0, q1, q2, e0, e1, e2
+    cdef double nrm[3]
+    cdef double d[3]
+    cdef double* hist
+    cdef double* s
+    for k in range(P):
+        i = pi[k]
+        j = pj[k]
+        d0 = x[3 * i] - x[3 * j]
+        d1 = x[3 * i + 1] - x[3 * j + 1]
+        d2 = x[3 * i + 2] - x[3 * j + 2]
+        if anyper:
+            d0 += img[3 * k] * L0
+            d1 += img[3 * k + 1] * L1
+            d2 += img[3 * k + 2] * L2
+        if S != 1:
+            si = sp[i] * S + sp[j]
+            prm = par + si * NPARAM
+            tang = law[si * NLAW + L_TANGENTIAL] != TANG_NONE
+            kn = prm[P_KN]
+            gn = prm[P_GN]
+            kt = prm[P_KT]
+            gt = prm[P_GT]
+            mus = prm[P_MUS]
+            mud = prm[P_MUD]
+            flo = prm[P_FLOOR]
+        rsum = r[i] + r[j]
+        dist2 = d0 * d0 + d1 * d1 + d2 * d2
+        hist = phist + k * hstride
+        if dist2 >= rsum * rsum:
+            fn = 0.0
+            if er > 0.0 and dist2 < (rsum + er) * (rsum + er):
+                d[0] = d0
+                d[1] = d1
+                d[2] = d2
+                fn = pair_edge(c, k, i, j, d, dist2, rsum, prm, hist, nrm)
+            for a in range(hs):
+                hist[a] = 0.0
+            if fn == 0.0:
+                nfar += 1
+                continue
+            for a in range(3):
+                f[3 * i + a] += fn * nrm[a]
+                f[3 * j + a] -= fn * nrm[a]
+            continue
+        dist = sqrt(dist2)
+        delta = rsum - dist
+        rmin = r[i] if r[i] < r[j] else r[j]
+        if delta > maxov * rmin and c.error == 0:
+            c.error = ERR_OVERLAP
+            c.err_i = i
+            c.err_j = j
+            c.err_value = delta
+        m = 1.0 / dist
+        n0 = d0 * m
+        n1 = d1 * m
+        n2 = d2 * m
+        ai = r[i] - 0.5 * delta
+        aj = r[j] - 0.5 * delta
+        # contact-point relative velocity (centres only without friction: w x n is normal to n)
+        vr0 = v[3 * i] - v[3 * j]
+        vr1 = v[3 * i + 1] - v[3 * j + 1]
+        vr2 = v[3 * i + 2] - v[3 * j + 2]
+        if tang:
+            vr0 = vr0 - ai * (w[3 * i + 1] * n2 - w[3 * i + 2] * n1) \
+                - aj * (w[3 * j + 1] * n2 - w[3 * j + 2] * n1)
+            vr1 = vr1 - ai * (w[3 * i + 2] * n0 - w[3 * i] * n2) \
+                - aj * (w[3 * j + 2] * n0 - w[3 * j] * n2)
+            vr2 = vr2 - ai * (w[3 * i] * n1 - w[3 * i + 1] * n0) \
+                - aj * (w[3 * j] * n1 - w[3 * j + 1] * n0)
+        vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+        if pred:
+            e0 = vd[3 * i] - vd[3 * j]
+            e1 = vd[3 * i + 1] - vd[3 * j + 1]
+            e2 = vd[3 * i + 2] - vd[3 * j + 2]
+            if tang:
+                e0 = e0 - ai * (wd[3 * i + 1] * n2 - wd[3 * i + 2] * n1) \
+                    - aj * (wd[3 * j + 1] * n2 - wd[3 * j + 2] * n1)
+                e1 = e1 - ai * (wd[3 * i + 2] * n0 - wd[3 * i] * n2) \
+                    - aj * (wd[3 * j + 2] * n0 - wd[3 * j] * n2)
+                e2 = e2 - ai * (wd[3 * i] * n1 - wd[3 * i + 1] * n0) \
+                    - aj * (wd[3 * j] * n1 - wd[3 * j + 1] * n0)
+            vnd = e0 * n0 + e1 * n1 + e2 * n2
+            imi = 0.0 if fixed[i] else im[i]
+            imj = 0.0 if fixed[j] else im[j]
+            meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
+            rate_h = -vn
+            rate_d = -vnd
+        if delta <= 0.0:
+            # within reach by the distance test but not overlapping (rounding): contact_force's
+            # out-of-contact branch (history dropped; with the predictor, the window share)
+            fn = 0.0
+            if pred:
+                fn += normal_force(law + si * NLAW, prm, hist, c.lay, delta,
+                                   rate_h, rate_d, r[i] * r[j] / rsum, meff, dt, NULL)
+            if toff >= 0:
+                for a in range(3):
+                    hist[toff + a] = 0.0
+            q0 = fn * n0
+            q1 = fn * n1
+            q2 = fn * n2
+            if spin:
+                q0 = q0 + 0.0
+                q1 = q1 + 0.0
+                q2 = q2 + 0.0
+            f[3 * i] += q0
+            f[3 * i + 1] += q1
+            f[3 * i + 2] += q2
+            f[3 * j] -= q0
+            f[3 * j + 1] -= q1
+            f[3 * j + 2] -= q2
+            continue
+        if pred:
+            # laws.pxd normal_force, linear law, a contact whose window meets no edge
+            rp = rate_d - hdt2 * kn * rate_h / meff
+            rn = 2.0 * rp - rate_h
+            if delta - dt * rate_h > 0.0 and delta + dt * rn > 0.0:
+                fn = kn * delta + gn * rp
+                if flo != 0.0 and fn < 0.0:
+                    fn = 0.0
+            else:
+                fn = normal_force(law + si * NLAW, prm, hist, c.lay, delta,
+                                  rate_h, rate_d, r[i] * r[j] / rsum, meff, dt, NULL)
+        else:
+            fn = kn * delta + gn * (-vn)
+            if flo != 0.0 and fn < 0.0:
+                fn = 0.0
+        if tang:
+            # laws.pxd capped_spring (sliding friction): rotate the spring into the tangent
+            # plane (keeping its length), integrate, cap at the Coulomb limits
+            s = hist + toff
+            s0 = s[0]
+            s1 = s[1]
+            s2 = s[2]
+            len0 = s0 * s0 + s1 * s1 + s2 * s2
+            if len0 != 0.0:
+                sn = s0 * n0 + s1 * n1 + s2 * n2
+                s0 -= sn * n0
+                s1 -= sn * n1
+                s2 -= sn * n2
+                len1 = s0 * s0 + s1 * s1 + s2 * s2
+                if len1 > 0.0:
+                    sc = sqrt(len0 / len1)
+                    s0 *= sc
+                    s1 *= sc
+                    s2 *= sc
+            vr0 = vr0 - vn * n0
+            vr1 = vr1 - vn * n1
+            vr2 = vr2 - vn * n2
+            s0 += vr0 * dt
+            s1 += vr1 * dt
+            s2 += vr2 * dt
+            if gt != 0.0:
+                if pred:
+                    e0 = e0 - vnd * n0
+                    e1 = e1 - vnd * n1
+                    e2 = e2 - vnd * n2
+                else:
+                    e0 = vr0
+                    e1 = vr1
+                    e2 = vr2
+                f0 = -kt * s0 - gt * e0
+                f1 = -kt * s1 - gt * e1
+                f2 = -kt * s2 - gt * e2
+            else:
+                f0 = -kt * s0
+                f1 = -kt * s1
+                f2 = -kt * s2
+            ff = f0 * f0 + f1 * f1 + f2 * f2
+            afn = fabs(fn)
+            sc = mus * afn
+            if ff > sc * sc:
+                sc = mud * afn / sqrt(ff)
+                f0 *= sc
+                f1 *= sc
+                f2 *= sc
+                if kt > 0.0:
+                    if gt != 0.0:
+                        s0 = -(f0 + gt * e0) / kt
+                        s1 = -(f1 + gt * e1) / kt
+                        s2 = -(f2 + gt * e2) / kt
+                    else:
+                        s0 = -f0 / kt
+                        s1 = -f1 / kt
+                        s2 = -f2 / kt
+            s[0] = s0
+            s[1] = s1
+            s[2] = s2
+            # torque on i: -ai n x ft, on j: -aj n x ft
+            tq0 = n1 * f2 - n2 * f1
+            tq1 = n2 * f0 - n0 * f2
+            tq2 = n0 * f1 - n1 * f0
+            q0 = fn * n0 + f0
+            q1 = fn * n1 + f1
+            q2 = fn * n2 + f2
+            f[3 * i] += q0
+            f[3 * i + 1] += q1
+            f[3 * i + 2] += q2
+            f[3 * j] -= q0
+            f[3 * j + 1] -= q1
+            f[3 * j + 2] -= q2
+            t[3 * i] += -ai * tq0
+            t[3 * i + 1] += -ai * tq1
+            t[3 * i + 2] += -ai * tq2
+            t[3 * j] += -aj * tq0
+            t[3 * j + 1] += -aj * tq1
+            t[3 * j + 2] += -aj * tq2
+        else:
+            q0 = fn * n0
+            q1 = fn * n1
+            q2 = fn * n2
+            if spin:
+                # the generic path adds the (zero) tangential force of a frictionless pair
+                q0 = q0 + 0.0
+                q1 = q1 + 0.0
+                q2 = q2 + 0.0
+            f[3 * i] += q0
+            f[3 * i + 1] += q1
+            f[3 * i + 2] += q2
+            f[3 * j] -= q0
+            f[3 * j + 1] -= q1
+            f[3 * j + 2] -= q2
+    return nfar
 
 
 cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
