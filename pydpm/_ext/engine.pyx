@@ -135,14 +135,33 @@ cdef inline void rotation_increment(const double* w, double dt, double* R) noexc
 cdef inline void kick_one(int i, double h, const unsigned char* fixed, const double* im,
                           const double* ii, double* v, double* w, const double* f,
                           const double* t) noexcept nogil:
-    cdef int a
-    cdef double hm, hi
+    # v += h F/m, w += h T/I (free particles). The operands are read into locals before the
+    # stores (the stores could alias them otherwise, which would reload every operand); the
+    # index is 64-bit (int arithmetic is compiled with wrap-around, -fwrapv: a sign
+    # extension per access).
+    cdef double hm, hi, f0, f1, f2, t0, t1, t2, v0, v1, v2, w0, w1, w2
+    cdef Py_ssize_t b = 3 * <Py_ssize_t>i
     if not fixed[i]:
         hm = h * im[i]
         hi = h * ii[i]
-        for a in range(3):
-            v[3 * i + a] += hm * f[3 * i + a]
-            w[3 * i + a] += hi * t[3 * i + a]
+        f0 = f[b]
+        f1 = f[b + 1]
+        f2 = f[b + 2]
+        t0 = t[b]
+        t1 = t[b + 1]
+        t2 = t[b + 2]
+        v0 = v[b]
+        v1 = v[b + 1]
+        v2 = v[b + 2]
+        w0 = w[b]
+        w1 = w[b + 1]
+        w2 = w[b + 2]
+        v[b] = v0 + hm * f0
+        v[b + 1] = v1 + hm * f1
+        v[b + 2] = v2 + hm * f2
+        w[b] = w0 + hi * t0
+        w[b + 1] = w1 + hi * t1
+        w[b + 2] = w2 + hi * t2
 
 
 cdef inline void kick_drift_one(int i, double h, double dt, int pred,
@@ -150,23 +169,54 @@ cdef inline void kick_drift_one(int i, double h, double dt, int pred,
                                 const double* ii, double* x, double* v, double* w,
                                 const double* f, const double* t, double* vd,
                                 double* wd) noexcept nogil:
-    cdef int a
-    cdef double hm, hi
-    kick_one(i, h, fixed, im, ii, v, w, f, t)
+    # kick_one, then (predictor) the second-order estimate of v(t + dt) for the dashpots,
+    # vd = v + h F/m, wd = w + h T/I (fixed particles: their v, w), then x += dt v
+    cdef double hm, hi, f0, f1, f2, t0, t1, t2, v0, v1, v2, w0, w1, w2
+    cdef Py_ssize_t b = 3 * <Py_ssize_t>i
+    v0 = v[b]
+    v1 = v[b + 1]
+    v2 = v[b + 2]
+    w0 = w[b]
+    w1 = w[b + 1]
+    w2 = w[b + 2]
     if not fixed[i]:
+        hm = h * im[i]
+        hi = h * ii[i]
+        f0 = f[b]
+        f1 = f[b + 1]
+        f2 = f[b + 2]
+        t0 = t[b]
+        t1 = t[b + 1]
+        t2 = t[b + 2]
+        v0 = v0 + hm * f0
+        v1 = v1 + hm * f1
+        v2 = v2 + hm * f2
+        w0 = w0 + hi * t0
+        w1 = w1 + hi * t1
+        w2 = w2 + hi * t2
+        v[b] = v0
+        v[b + 1] = v1
+        v[b + 2] = v2
+        w[b] = w0
+        w[b + 1] = w1
+        w[b + 2] = w2
         if pred:
-            # second-order estimate of v(t + dt) for the dashpots
-            hm = h * im[i]
-            hi = h * ii[i]
-            for a in range(3):
-                vd[3 * i + a] = v[3 * i + a] + hm * f[3 * i + a]
-                wd[3 * i + a] = w[3 * i + a] + hi * t[3 * i + a]
+            vd[b] = v0 + hm * f0
+            vd[b + 1] = v1 + hm * f1
+            vd[b + 2] = v2 + hm * f2
+            wd[b] = w0 + hi * t0
+            wd[b + 1] = w1 + hi * t1
+            wd[b + 2] = w2 + hi * t2
     elif pred:
-        for a in range(3):
-            vd[3 * i + a] = v[3 * i + a]
-            wd[3 * i + a] = w[3 * i + a]
-    for a in range(3):
-        x[3 * i + a] += dt * v[3 * i + a]
+        vd[b] = v0
+        vd[b + 1] = v1
+        vd[b + 2] = v2
+        wd[b] = w0
+        wd[b + 1] = w1
+        wd[b + 2] = w2
+    x[b] = x[b] + dt * v0
+    x[b + 1] = x[b + 1] + dt * v1
+    x[b + 2] = x[b + 2] + dt * v2
 
 
 cdef inline void law_needs(Ctx* c, int pred) noexcept nogil:
@@ -2196,7 +2246,24 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
     cdef int tang = law[L_TANGENTIAL] != TANG_NONE
     cdef double kn = prm[P_KN], gn = prm[P_GN], kt = prm[P_KT], gt = prm[P_GT]
     cdef double mus = prm[P_MUS], mud = prm[P_MUD], flo = prm[P_FLOOR]
-    cdef int k, i, j, a, nfar = 0, si = 0
+    cdef int a, nfar = 0, si = 0
+    # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
+    # wrap-around semantics (-fwrapv), which costs a sign extension per access
+    cdef Py_ssize_t k, i, j
+    cdef const double* xi
+    cdef const double* xj
+    cdef const double* vi
+    cdef const double* vj
+    cdef const double* wi
+    cdef const double* wj
+    cdef const double* vdi
+    cdef const double* vdj
+    cdef const double* wdi
+    cdef const double* wdj
+    cdef double* fi
+    cdef double* fj
+    cdef double* ti
+    cdef double* tj
     cdef double d0, d1, d2, dist2, dist, rsum, delta, rmin, m, n0, n1, n2, ai, aj
     cdef double vr0, vr1, vr2, vn, vnd, fn, imi, imj, meff, rate_h, rate_d, rp, rn, afn
     cdef double s0, s1, s2, f0, f1, f2, ff, sc, len0, len1, sn, tq0, tq1, tq2
@@ -2208,9 +2275,13 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
     for k in range(P):
         i = pi[k]
         j = pj[k]
-        d0 = x[3 * i] - x[3 * j]
-        d1 = x[3 * i + 1] - x[3 * j + 1]
-        d2 = x[3 * i + 2] - x[3 * j + 2]
+        xi = x + 3 * i
+        xj = x + 3 * j
+        fi = f + 3 * i
+        fj = f + 3 * j
+        d0 = xi[0] - xj[0]
+        d1 = xi[1] - xj[1]
+        d2 = xi[2] - xj[2]
         if anyper:
             d0 += img[3 * k] * L0
             d1 += img[3 * k + 1] * L1
@@ -2242,8 +2313,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
                 nfar += 1
                 continue
             for a in range(3):
-                f[3 * i + a] += fn * nrm[a]
-                f[3 * j + a] -= fn * nrm[a]
+                fi[a] += fn * nrm[a]
+                fj[a] -= fn * nrm[a]
             continue
         dist = sqrt(dist2)
         delta = rsum - dist
@@ -2259,29 +2330,37 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
         n2 = d2 * m
         ai = r[i] - 0.5 * delta
         aj = r[j] - 0.5 * delta
+        vi = v + 3 * i
+        vj = v + 3 * j
+        wi = w + 3 * i
+        wj = w + 3 * j
         # contact-point relative velocity (centres only without friction: w x n is normal to n)
-        vr0 = v[3 * i] - v[3 * j]
-        vr1 = v[3 * i + 1] - v[3 * j + 1]
-        vr2 = v[3 * i + 2] - v[3 * j + 2]
+        vr0 = vi[0] - vj[0]
+        vr1 = vi[1] - vj[1]
+        vr2 = vi[2] - vj[2]
         if tang:
-            vr0 = vr0 - ai * (w[3 * i + 1] * n2 - w[3 * i + 2] * n1) \
-                - aj * (w[3 * j + 1] * n2 - w[3 * j + 2] * n1)
-            vr1 = vr1 - ai * (w[3 * i + 2] * n0 - w[3 * i] * n2) \
-                - aj * (w[3 * j + 2] * n0 - w[3 * j] * n2)
-            vr2 = vr2 - ai * (w[3 * i] * n1 - w[3 * i + 1] * n0) \
-                - aj * (w[3 * j] * n1 - w[3 * j + 1] * n0)
+            vr0 = vr0 - ai * (wi[1] * n2 - wi[2] * n1) \
+                - aj * (wj[1] * n2 - wj[2] * n1)
+            vr1 = vr1 - ai * (wi[2] * n0 - wi[0] * n2) \
+                - aj * (wj[2] * n0 - wj[0] * n2)
+            vr2 = vr2 - ai * (wi[0] * n1 - wi[1] * n0) \
+                - aj * (wj[0] * n1 - wj[1] * n0)
         vn = vr0 * n0 + vr1 * n1 + vr2 * n2
         if pred:
-            e0 = vd[3 * i] - vd[3 * j]
-            e1 = vd[3 * i + 1] - vd[3 * j + 1]
-            e2 = vd[3 * i + 2] - vd[3 * j + 2]
+            vdi = vd + 3 * i
+            vdj = vd + 3 * j
+            wdi = wd + 3 * i
+            wdj = wd + 3 * j
+            e0 = vdi[0] - vdj[0]
+            e1 = vdi[1] - vdj[1]
+            e2 = vdi[2] - vdj[2]
             if tang:
-                e0 = e0 - ai * (wd[3 * i + 1] * n2 - wd[3 * i + 2] * n1) \
-                    - aj * (wd[3 * j + 1] * n2 - wd[3 * j + 2] * n1)
-                e1 = e1 - ai * (wd[3 * i + 2] * n0 - wd[3 * i] * n2) \
-                    - aj * (wd[3 * j + 2] * n0 - wd[3 * j] * n2)
-                e2 = e2 - ai * (wd[3 * i] * n1 - wd[3 * i + 1] * n0) \
-                    - aj * (wd[3 * j] * n1 - wd[3 * j + 1] * n0)
+                e0 = e0 - ai * (wdi[1] * n2 - wdi[2] * n1) \
+                    - aj * (wdj[1] * n2 - wdj[2] * n1)
+                e1 = e1 - ai * (wdi[2] * n0 - wdi[0] * n2) \
+                    - aj * (wdj[2] * n0 - wdj[0] * n2)
+                e2 = e2 - ai * (wdi[0] * n1 - wdi[1] * n0) \
+                    - aj * (wdj[0] * n1 - wdj[1] * n0)
             vnd = e0 * n0 + e1 * n1 + e2 * n2
             imi = 0.0 if fixed[i] else im[i]
             imj = 0.0 if fixed[j] else im[j]
@@ -2305,12 +2384,12 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
                 q0 = q0 + 0.0
                 q1 = q1 + 0.0
                 q2 = q2 + 0.0
-            f[3 * i] += q0
-            f[3 * i + 1] += q1
-            f[3 * i + 2] += q2
-            f[3 * j] -= q0
-            f[3 * j + 1] -= q1
-            f[3 * j + 2] -= q2
+            fi[0] += q0
+            fi[1] += q1
+            fi[2] += q2
+            fj[0] -= q0
+            fj[1] -= q1
+            fj[2] -= q2
             continue
         if pred:
             # laws.pxd normal_force, linear law, a contact whose window meets no edge
@@ -2389,24 +2468,26 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
             s[1] = s1
             s[2] = s2
             # torque on i: -ai n x ft, on j: -aj n x ft
+            ti = t + 3 * i
+            tj = t + 3 * j
             tq0 = n1 * f2 - n2 * f1
             tq1 = n2 * f0 - n0 * f2
             tq2 = n0 * f1 - n1 * f0
             q0 = fn * n0 + f0
             q1 = fn * n1 + f1
             q2 = fn * n2 + f2
-            f[3 * i] += q0
-            f[3 * i + 1] += q1
-            f[3 * i + 2] += q2
-            f[3 * j] -= q0
-            f[3 * j + 1] -= q1
-            f[3 * j + 2] -= q2
-            t[3 * i] += -ai * tq0
-            t[3 * i + 1] += -ai * tq1
-            t[3 * i + 2] += -ai * tq2
-            t[3 * j] += -aj * tq0
-            t[3 * j + 1] += -aj * tq1
-            t[3 * j + 2] += -aj * tq2
+            fi[0] += q0
+            fi[1] += q1
+            fi[2] += q2
+            fj[0] -= q0
+            fj[1] -= q1
+            fj[2] -= q2
+            ti[0] += -ai * tq0
+            ti[1] += -ai * tq1
+            ti[2] += -ai * tq2
+            tj[0] += -aj * tq0
+            tj[1] += -aj * tq1
+            tj[2] += -aj * tq2
         else:
             q0 = fn * n0
             q1 = fn * n1
@@ -2416,12 +2497,12 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
                 q0 = q0 + 0.0
                 q1 = q1 + 0.0
                 q2 = q2 + 0.0
-            f[3 * i] += q0
-            f[3 * i + 1] += q1
-            f[3 * i + 2] += q2
-            f[3 * j] -= q0
-            f[3 * j + 1] -= q1
-            f[3 * j + 2] -= q2
+            fi[0] += q0
+            fi[1] += q1
+            fi[2] += q2
+            fj[0] -= q0
+            fj[1] -= q1
+            fj[2] -= q2
     return nfar
 
 
