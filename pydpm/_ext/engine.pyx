@@ -2347,24 +2347,28 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
                 - aj * (wj[0] * n1 - wj[1] * n0)
         vn = vr0 * n0 + vr1 * n1 + vr2 * n2
         if pred:
+            # the dashpot's normal velocity from the predicted centre velocities (the spins'
+            # parts of the contact-point velocities are normal to n); the predicted
+            # contact-point velocities only where a tangential dashpot reads them
             vdi = vd + 3 * i
             vdj = vd + 3 * j
-            wdi = wd + 3 * i
-            wdj = wd + 3 * j
             e0 = vdi[0] - vdj[0]
             e1 = vdi[1] - vdj[1]
             e2 = vdi[2] - vdj[2]
-            if tang:
+            vnd = e0 * n0 + e1 * n1 + e2 * n2
+            if tang and gt != 0.0:
+                wdi = wd + 3 * i
+                wdj = wd + 3 * j
                 e0 = e0 - ai * (wdi[1] * n2 - wdi[2] * n1) \
                     - aj * (wdj[1] * n2 - wdj[2] * n1)
                 e1 = e1 - ai * (wdi[2] * n0 - wdi[0] * n2) \
                     - aj * (wdj[2] * n0 - wdj[0] * n2)
                 e2 = e2 - ai * (wdi[0] * n1 - wdi[1] * n0) \
                     - aj * (wdj[0] * n1 - wdj[1] * n0)
-            vnd = e0 * n0 + e1 * n1 + e2 * n2
+            # 1/m* = 1/m_i + 1/m_j (fixed particles: infinite mass)
             imi = 0.0 if fixed[i] else im[i]
             imj = 0.0 if fixed[j] else im[j]
-            meff = 1.0 / (imi + imj) if imi + imj > 0.0 else 1e300
+            imi = imi + imj
             rate_h = -vn
             rate_d = -vnd
         if delta <= 0.0:
@@ -2372,6 +2376,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
             # out-of-contact branch (history dropped; with the predictor, the window share)
             fn = 0.0
             if pred:
+                meff = 1.0 / imi if imi > 0.0 else 1e300
                 fn += normal_force(law + si * NLAW, prm, hist, c.lay, delta,
                                    rate_h, rate_d, r[i] * r[j] / rsum, meff, dt, NULL)
             if toff >= 0:
@@ -2393,13 +2398,14 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
             continue
         if pred:
             # laws.pxd normal_force, linear law, a contact whose window meets no edge
-            rp = rate_d - hdt2 * kn * rate_h / meff
+            rp = rate_d - hdt2 * kn * rate_h * imi
             rn = 2.0 * rp - rate_h
             if delta - dt * rate_h > 0.0 and delta + dt * rn > 0.0:
                 fn = kn * delta + gn * rp
                 if flo != 0.0 and fn < 0.0:
                     fn = 0.0
             else:
+                meff = 1.0 / imi if imi > 0.0 else 1e300
                 fn = normal_force(law + si * NLAW, prm, hist, c.lay, delta,
                                   rate_h, rate_d, r[i] * r[j] / rsum, meff, dt, NULL)
         else:
