@@ -2283,9 +2283,15 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
         d1 = xi[1] - xj[1]
         d2 = xi[2] - xj[2]
         if anyper:
-            d0 += img[3 * k] * L0
-            d1 += img[3 * k + 1] * L1
-            d2 += img[3 * k + 2] * L2
+            if img[3 * k] | img[3 * k + 1] | img[3 * k + 2]:
+                d0 += img[3 * k] * L0
+                d1 += img[3 * k + 1] * L1
+                d2 += img[3 * k + 2] * L2
+            else:
+                # no image: what adding the zero shifts gives (a -0.0 becomes +0.0)
+                d0 = d0 + 0.0
+                d1 = d1 + 0.0
+                d2 = d2 + 0.0
         if S != 1:
             si = sp[i] * S + sp[j]
             prm = par + si * NPARAM
@@ -2307,8 +2313,13 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
                 d[1] = d1
                 d[2] = d2
                 fn = pair_edge(c, k, i, j, d, dist2, rsum, prm, hist, nrm)
-            for a in range(hs):
-                hist[a] = 0.0
+            if hs == 3:         # sliding friction only: the spring
+                hist[0] = 0.0
+                hist[1] = 0.0
+                hist[2] = 0.0
+            else:
+                for a in range(hs):
+                    hist[a] = 0.0
             if fn == 0.0:
                 nfar += 1
                 continue
