@@ -57,7 +57,9 @@ def child(a):
         o = np.argsort(np.asarray(sim.particles.id))
         np.savez(a.dump, x=np.asarray(sim.particles.position)[o],
                  v=np.asarray(sim.particles.velocity)[o],
-                 w=np.asarray(sim.particles.angular_velocity)[o])
+                 w=np.asarray(sim.particles.angular_velocity)[o],
+                 wf=np.array([np.asarray(wl.force) for wl in sim.walls]).reshape(-1),
+                 wt=np.array([np.asarray(wl.torque) for wl in sim.walls]).reshape(-1))
     print(json.dumps(dict(cpu=cpu / (a.steps * n) * 1e6, wall=wall / (a.steps * n) * 1e6,
                           pairs=sim.engine.npairs, n=n)))
 
@@ -108,7 +110,7 @@ def main(argv=None):
     if a.check and len(trees) == 2:
         import numpy as np
         s0, s1 = np.load(dumps[trees[0]]), np.load(dumps[trees[1]])
-        for key in ("x", "v", "w"):
+        for key in ("x", "v", "w", "wf", "wt"):
             dif = np.max(np.abs(s0[key] - s1[key]))
             scale = np.max(np.abs(s0[key]))
             print(f"  {key}: max |new - old| {dif:.3e} (max |old| {scale:.3e})"

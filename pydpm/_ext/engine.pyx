@@ -1815,7 +1815,7 @@ cdef class Engine:
         cdef const int* cpj
         cdef double* hist
         cdef double maxr
-        cdef int early, nfar
+        cdef int early, nfar, fast
         self._fill_ctx(&c, record, dt_hist, pred)
         cpi = c.pi
         cpj = c.pj
@@ -1840,7 +1840,8 @@ cdef class Engine:
             # either way).
             early = self.far_fraction >= 0.3
             nfar = 0
-            if fast_ok(&c):
+            fast = fast_ok(&c)
+            if fast:
                 nfar = pairs_fast(&c, f, t, P)
             elif early:
                 for k in range(P):
@@ -1877,15 +1878,19 @@ cdef class Engine:
                                 t[3 * i + a] += buf[3 + a]
                                 t[3 * q + a] += buf[6 + a]
             self.far_fraction = nfar / <double> P if P > 0 else 0.0
-            for q in range(Q):
-                if wall_one(&c, q, buf):
-                    i = c.qp[q]
-                    k = c.qw[q]
-                    for a in range(3):
-                        f[3 * i + a] += buf[a]
-                        t[3 * i + a] += buf[3 + a]
-                        self.wforce[k, a] -= buf[a]
-                        self.wtorque[k, a] += buf[6 + a]
+            if fast:
+                if Q > 0:
+                    walls_fast(&c, f, t, Q, &self.wforce[0, 0], &self.wtorque[0, 0])
+            else:
+                for q in range(Q):
+                    if wall_one(&c, q, buf):
+                        i = c.qp[q]
+                        k = c.qw[q]
+                        for a in range(3):
+                            f[3 * i + a] += buf[a]
+                            t[3 * i + a] += buf[3 + a]
+                            self.wforce[k, a] -= buf[a]
+                            self.wtorque[k, a] += buf[6 + a]
         else:
             self._forces_threaded(&c, f, t, gx, gy, gz, nth)
         self._take_error(&c)
@@ -2521,6 +2526,231 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
             fj[1] -= q1
             fj[2] -= q2
     return nfar
+
+
+cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
+                            double* wt) noexcept nogil:
+    """Every wall candidate of a `fast_ok` scene, scattered into f, t and the walls' force
+    and torque (serial): wall_one + contact_force with the law inline, operation for
+    operation. A candidate out of contact whose step window may reach into it (dashpot
+    predictor) goes through wall_one."""
+    cdef const double* x = c.x
+    cdef const double* v = c.v
+    cdef const double* w = c.w
+    cdef const double* r = c.r
+    cdef const int* sp = c.sp
+    cdef const int* qp = c.qp
+    cdef const int* qw = c.qw
+    cdef const int* qs = c.qs
+    cdef const int* wsp = c.wsp
+    cdef const double* par = c.par
+    cdef const int* law = c.law
+    cdef int hs = c.hs, toff = c.lay[H_TAN], S = c.S, pred = c.pred, qstride = c.qstride
+    cdef double dt = c.dt, maxov = c.maxov, er = c.edge_reach
+    cdef Py_ssize_t q, p, k
+    cdef int a, lid
+    cdef const double* prm
+    cdef const double* R
+    cdef const double* wp
+    cdef const double* xp
+    cdef const double* vp
+    cdef const double* wq
+    cdef const double* wv
+    cdef double* hist
+    cdef double* s
+    cdef double d[3]
+    cdef double xl[3]
+    cdef double nl[3]
+    cdef double cpl[3]
+    cdef double buf[9]
+    cdef double dist, delta, rp, wgt, ai, n0, n1, n2, rc0, rc1, rc2, vw0, vw1, vw2
+    cdef double tp0, tp1, tp2, vr0, vr1, vr2, e0, e1, e2, vn, vnd, fn, imi, meff, kn, gn
+    cdef double kt, gt, mus, mud, rate_h, rate_d, rp2, rn, s0, s1, s2, f0, f1, f2, ff, sc
+    cdef double len0, len1, sn, afn, q0, q1, q2, tq0, tq1, tq2
+    for q in range(Q):
+        p = qp[q]
+        k = qw[q]
+        rp = r[p]
+        wgt = 1.0
+        hist = c.qhist + q * qstride
+        lid = sp[p] * S + wsp[k]
+        prm = par + lid * NPARAM
+        R = c.wrot + 9 * k
+        wp = c.wpos + 3 * k
+        xp = x + 3 * p
+        d[0] = xp[0] - wp[0]
+        d[1] = xp[1] - wp[1]
+        d[2] = xp[2] - wp[2]
+        matTvec3(R, d, xl)
+        dist = wall_contact(c.wtype[k], c.wdp + c.wdp_off[k], c.wip + c.wip_off[k], qs[q], xl,
+                            nl, cpl, &wgt)
+        delta = rp - dist
+        if delta <= -0.0:       # -P_RANGE, 0 in a fast_ok scene
+            if er > 0.0 and delta > -rp:
+                # the predictor's edge window: the generic kernel
+                if wall_one(c, <int>q, buf):
+                    for a in range(3):
+                        f[3 * p + a] += buf[a]
+                        t[3 * p + a] += buf[3 + a]
+                        wf[3 * k + a] -= buf[a]
+                        wt[3 * k + a] += buf[6 + a]
+                continue
+            if hs == 3:
+                hist[0] = 0.0
+                hist[1] = 0.0
+                hist[2] = 0.0
+            else:
+                for a in range(hs):
+                    hist[a] = 0.0
+            continue
+        if delta > maxov * rp and c.error == 0:
+            c.error = ERR_OVERLAP
+            c.err_i = <int>p
+            c.err_j = <int>(-k - 1)
+            c.err_value = delta
+        # n = R nl (matvec3)
+        n0 = R[0] * nl[0] + R[1] * nl[1] + R[2] * nl[2]
+        n1 = R[3] * nl[0] + R[4] * nl[1] + R[5] * nl[2]
+        n2 = R[6] * nl[0] + R[7] * nl[1] + R[8] * nl[2]
+        ai = rp - 0.5 * delta
+        # wall velocity at the contact point: origin velocity + w_wall x (contact - origin)
+        rc0 = xp[0] - ai * n0 - wp[0]
+        rc1 = xp[1] - ai * n1 - wp[1]
+        rc2 = xp[2] - ai * n2 - wp[2]
+        wq = c.wang + 3 * k
+        wv = c.wvel + 3 * k
+        vw0 = wq[1] * rc2 - wq[2] * rc1
+        vw1 = wq[2] * rc0 - wq[0] * rc2
+        vw2 = wq[0] * rc1 - wq[1] * rc0
+        vp = w + 3 * p
+        tp0 = vp[1] * n2 - vp[2] * n1
+        tp1 = vp[2] * n0 - vp[0] * n2
+        tp2 = vp[0] * n1 - vp[1] * n0
+        vp = v + 3 * p
+        vr0 = vp[0] - ai * tp0 - wv[0] - vw0
+        vr1 = vp[1] - ai * tp1 - wv[1] - vw1
+        vr2 = vp[2] - ai * tp2 - wv[2] - vw2
+        kn = prm[P_KN]
+        gn = prm[P_GN]
+        vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+        if pred:
+            vp = c.wd + 3 * p
+            tp0 = vp[1] * n2 - vp[2] * n1
+            tp1 = vp[2] * n0 - vp[0] * n2
+            tp2 = vp[0] * n1 - vp[1] * n0
+            vp = c.vd + 3 * p
+            e0 = vp[0] - ai * tp0 - wv[0] - vw0
+            e1 = vp[1] - ai * tp1 - wv[1] - vw1
+            e2 = vp[2] - ai * tp2 - wv[2] - vw2
+            vnd = e0 * n0 + e1 * n1 + e2 * n2
+            imi = 0.0 if c.fixed[p] else c.im[p]
+            meff = 1.0 / imi if imi > 0.0 else 1e300
+            rate_h = -vn
+            rate_d = -vnd
+            # laws.pxd normal_force, linear law, a contact whose window meets no edge
+            rp2 = rate_d - 0.5 * dt * dt * kn * rate_h / meff
+            rn = 2.0 * rp2 - rate_h
+            if delta - dt * rate_h > 0.0 and delta + dt * rn > 0.0:
+                fn = kn * delta + gn * rp2
+                if prm[P_FLOOR] != 0.0 and fn < 0.0:
+                    fn = 0.0
+            else:
+                fn = normal_force(law + lid * NLAW, prm, hist, c.lay, delta, rate_h, rate_d,
+                                  rp, meff, dt, NULL)
+        else:
+            e0 = vr0
+            e1 = vr1
+            e2 = vr2
+            vnd = vn
+            fn = kn * delta + gn * (-vnd)
+            if prm[P_FLOOR] != 0.0 and fn < 0.0:
+                fn = 0.0
+        f0 = 0.0
+        f1 = 0.0
+        f2 = 0.0
+        if law[lid * NLAW + L_TANGENTIAL] != TANG_NONE:
+            kt = prm[P_KT]
+            gt = prm[P_GT]
+            mus = prm[P_MUS]
+            mud = prm[P_MUD]
+            s = hist + toff
+            s0 = s[0]
+            s1 = s[1]
+            s2 = s[2]
+            len0 = s0 * s0 + s1 * s1 + s2 * s2
+            if len0 != 0.0:
+                sn = s0 * n0 + s1 * n1 + s2 * n2
+                s0 -= sn * n0
+                s1 -= sn * n1
+                s2 -= sn * n2
+                len1 = s0 * s0 + s1 * s1 + s2 * s2
+                if len1 > 0.0:
+                    sc = sqrt(len0 / len1)
+                    s0 *= sc
+                    s1 *= sc
+                    s2 *= sc
+            vr0 = vr0 - vn * n0
+            vr1 = vr1 - vn * n1
+            vr2 = vr2 - vn * n2
+            s0 += vr0 * dt
+            s1 += vr1 * dt
+            s2 += vr2 * dt
+            if gt != 0.0:
+                e0 = e0 - vnd * n0
+                e1 = e1 - vnd * n1
+                e2 = e2 - vnd * n2
+                f0 = -kt * s0 - gt * e0
+                f1 = -kt * s1 - gt * e1
+                f2 = -kt * s2 - gt * e2
+            else:
+                f0 = -kt * s0
+                f1 = -kt * s1
+                f2 = -kt * s2
+            ff = f0 * f0 + f1 * f1 + f2 * f2
+            afn = fabs(fn)
+            sc = mus * afn
+            if ff > sc * sc:
+                sc = mud * afn / sqrt(ff)
+                f0 *= sc
+                f1 *= sc
+                f2 *= sc
+                if kt > 0.0:
+                    if gt != 0.0:
+                        s0 = -(f0 + gt * e0) / kt
+                        s1 = -(f1 + gt * e1) / kt
+                        s2 = -(f2 + gt * e2) / kt
+                    else:
+                        s0 = -f0 / kt
+                        s1 = -f1 / kt
+                        s2 = -f2 / kt
+            s[0] = s0
+            s[1] = s1
+            s[2] = s2
+        if wgt != 1.0:
+            # a sub-element carrying a share of a distributed contact
+            fn *= wgt
+            f0 *= wgt
+            f1 *= wgt
+            f2 *= wgt
+        # torque on the particle -ai n x ft; on the wall about its origin -(rc x F)
+        tq0 = n1 * f2 - n2 * f1
+        tq1 = n2 * f0 - n0 * f2
+        tq2 = n0 * f1 - n1 * f0
+        q0 = fn * n0 + f0
+        q1 = fn * n1 + f1
+        q2 = fn * n2 + f2
+        f[3 * p] += q0
+        f[3 * p + 1] += q1
+        f[3 * p + 2] += q2
+        t[3 * p] += -ai * tq0 + 0.0
+        t[3 * p + 1] += -ai * tq1 + 0.0
+        t[3 * p + 2] += -ai * tq2 + 0.0
+        wf[3 * k] -= q0
+        wf[3 * k + 1] -= q1
+        wf[3 * k + 2] -= q2
+        wt[3 * k] += -((rc1 * q2 - rc2 * q1) + 0.0)
+        wt[3 * k + 1] += -((rc2 * q0 - rc0 * q2) + 0.0)
+        wt[3 * k + 2] += -((rc0 * q1 - rc1 * q0) + 0.0)
 
 
 cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
