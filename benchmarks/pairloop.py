@@ -11,6 +11,7 @@ velocities after the run; ``--check`` compares the builds' final states (bit-ide
 
     python benchmarks/pairloop.py --trees /tmp/old,. [--scene d10] [--steps 300] [--repeat 5]
                                   [--predictor] [--check]
+    python benchmarks/pairloop.py --trees .,. --generic --check   # fast path vs generic kernels
     python benchmarks/pairloop.py --child [--scene d10] [--steps 300] [--dump out.npz]
 """
 from __future__ import annotations
@@ -46,6 +47,8 @@ def child(a):
     if not a.restart:
         arr = _scenes.scene_to_pydpm_arrays(_peers.load_scene(d))
         sim = build(arr, "predictor" if a.predictor else "verlet")
+    if a.generic:
+        sim.engine.fast_path = False
     sim.run(steps=a.warmup, progress=False)
     c0 = time.process_time()
     w0 = time.perf_counter()
@@ -75,13 +78,17 @@ def main(argv=None):
     ap.add_argument("--dump", default=None)
     ap.add_argument("--restart", default=None, help="start from this restart file instead "
                     "(engine.predict set by --predictor)")
+    ap.add_argument("--generic", action="store_true",
+                    help="engine.fast_path = False (generic kernels) in the first tree's runs")
     ap.add_argument("--trees", default=None, help="comma-separated pydpm trees (old,new)")
     ap.add_argument("--check", action="store_true", help="compare the final states")
     a = ap.parse_args(argv)
     if a.child:
         return child(a)
     trees = [str(Path(t).resolve()) for t in (a.trees or str(HERE.parent)).split(",")]
-    best = {t: None for t in trees}
+    label = [t + (" (generic kernels)" if a.generic and k == 0 else "")
+             for k, t in enumerate(trees)]
+    best = [None] * len(trees)
     dumps = {}
     for rep in range(a.repeat):
         for k, t in enumerate(trees):
@@ -91,31 +98,32 @@ def main(argv=None):
                 cmd.append("--predictor")
             if a.restart:
                 cmd += ["--restart", a.restart]
+            if a.generic and k == 0:
+                cmd.append("--generic")
             if a.check and rep == 0:
-                dumps[t] = os.path.join(tempfile.mkdtemp(), f"state{k}.npz")
-                cmd += ["--dump", dumps[t]]
+                dumps[k] = os.path.join(tempfile.mkdtemp(), f"state{k}.npz")
+                cmd += ["--dump", dumps[k]]
             env = dict(os.environ, PYTHONPATH=t)
             out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
             r = json.loads(out.stdout.strip().splitlines()[-1])
-            print(f"rep {rep + 1} {t}: {r['cpu']:.4f} us/p-step CPU ({r['wall']:.4f} wall), "
-                  f"{r['pairs']} pairs", flush=True)
-            if best[t] is None or r["cpu"] < best[t]["cpu"]:
-                best[t] = r
-    print(f"scene {a.scene}, {a.steps} steps, {'predictor' if a.predictor else 'verlet'}, "
-          f"load {os.getloadavg()[0]:.1f}")
-    for t in trees:
-        print(f"  {t}: best {best[t]['cpu']:.4f} us/p-step CPU")
+            print(f"rep {rep + 1} {label[k]}: {r['cpu']:.4f} us/p-step CPU "
+                  f"({r['wall']:.4f} wall), {r['pairs']} pairs", flush=True)
+            if best[k] is None or r["cpu"] < best[k]["cpu"]:
+                best[k] = r
+    print(f"scene {a.restart or a.scene}, {a.steps} steps, "
+          f"{'predictor' if a.predictor else 'verlet'}, load {os.getloadavg()[0]:.1f}")
+    for k in range(len(trees)):
+        print(f"  {label[k]}: best {best[k]['cpu']:.4f} us/p-step CPU")
     if len(trees) == 2:
-        print(f"  ratio new/old {best[trees[1]]['cpu'] / best[trees[0]]['cpu']:.3f}")
+        print(f"  ratio second/first {best[1]['cpu'] / best[0]['cpu']:.3f}")
     if a.check and len(trees) == 2:
         import numpy as np
-        s0, s1 = np.load(dumps[trees[0]]), np.load(dumps[trees[1]])
+        s0, s1 = np.load(dumps[0]), np.load(dumps[1])
         for key in ("x", "v", "w", "wf", "wt"):
-            dif = np.max(np.abs(s0[key] - s1[key]))
-            scale = np.max(np.abs(s0[key]))
-            print(f"  {key}: max |new - old| {dif:.3e} (max |old| {scale:.3e})"
+            dif = np.max(np.abs(s0[key] - s1[key])) if s0[key].size else 0.0
+            scale = np.max(np.abs(s0[key])) if s0[key].size else 0.0
+            print(f"  {key}: max |second - first| {dif:.3e} (max |first| {scale:.3e})"
                   + ("  bit-identical" if np.array_equal(s0[key], s1[key]) else ""))
-
 
 if __name__ == "__main__":
     main()

@@ -357,6 +357,9 @@ cdef class Engine:
     cdef public long long step
     cdef public int dim
     cdef public bint mid_step, forces_valid, needs_rebuild, predict, detector_built
+    # serial force pass of linear / sliding-friction scenes through pairs_fast and walls_fast
+    # (the same numbers as the generic kernels; False: always the generic kernels)
+    cdef public bint fast_path
     cdef public int error, err_i, err_j
     cdef public double err_value
     cdef public long long rebuilds
@@ -393,6 +396,7 @@ cdef class Engine:
         self.wall_handover = True
         self.hsize = 0
         self.predict = True
+        self.fast_path = True
         self.detector_built = False
         self.threads = 0
         self.csr_valid = False
@@ -1840,7 +1844,7 @@ cdef class Engine:
             # either way).
             early = self.far_fraction >= 0.3
             nfar = 0
-            fast = fast_ok(&c)
+            fast = self.fast_path and fast_ok(&c)
             if fast:
                 nfar = pairs_fast(&c, f, t, P)
             elif early:
