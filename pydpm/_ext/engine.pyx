@@ -17,7 +17,8 @@ from cython.parallel cimport prange
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
-                              TANG_MINDLIN, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
+                              TANG_MINDLIN, TANG_NONE, TANG_SLIDING, P_KN, P_GN, P_KT, P_GT,
+                              P_MUS, P_MUD, P_FLOOR, L_NORMAL, L_TANGENTIAL, L_ROLLING, L_TORSION,
                               L_ADHESION, NLAW, NPARAM, P_RANGE, H_TAN, H_ROLL, H_TOR,
                               H_PLASTIC, H_BOND, H_SIZE, NLAY, LAY_PRED, NREC, R_FN, R_FT,
                               R_EEL)
@@ -134,14 +135,33 @@ cdef inline void rotation_increment(const double* w, double dt, double* R) noexc
 cdef inline void kick_one(int i, double h, const unsigned char* fixed, const double* im,
                           const double* ii, double* v, double* w, const double* f,
                           const double* t) noexcept nogil:
-    cdef int a
-    cdef double hm, hi
+    # v += h F/m, w += h T/I (free particles). The operands are read into locals before the
+    # stores (the stores could alias them otherwise, which would reload every operand); the
+    # index is 64-bit (int arithmetic is compiled with wrap-around, -fwrapv: a sign
+    # extension per access).
+    cdef double hm, hi, f0, f1, f2, t0, t1, t2, v0, v1, v2, w0, w1, w2
+    cdef Py_ssize_t b = 3 * <Py_ssize_t>i
     if not fixed[i]:
         hm = h * im[i]
         hi = h * ii[i]
-        for a in range(3):
-            v[3 * i + a] += hm * f[3 * i + a]
-            w[3 * i + a] += hi * t[3 * i + a]
+        f0 = f[b]
+        f1 = f[b + 1]
+        f2 = f[b + 2]
+        t0 = t[b]
+        t1 = t[b + 1]
+        t2 = t[b + 2]
+        v0 = v[b]
+        v1 = v[b + 1]
+        v2 = v[b + 2]
+        w0 = w[b]
+        w1 = w[b + 1]
+        w2 = w[b + 2]
+        v[b] = v0 + hm * f0
+        v[b + 1] = v1 + hm * f1
+        v[b + 2] = v2 + hm * f2
+        w[b] = w0 + hi * t0
+        w[b + 1] = w1 + hi * t1
+        w[b + 2] = w2 + hi * t2
 
 
 cdef inline void kick_drift_one(int i, double h, double dt, int pred,
@@ -149,23 +169,54 @@ cdef inline void kick_drift_one(int i, double h, double dt, int pred,
                                 const double* ii, double* x, double* v, double* w,
                                 const double* f, const double* t, double* vd,
                                 double* wd) noexcept nogil:
-    cdef int a
-    cdef double hm, hi
-    kick_one(i, h, fixed, im, ii, v, w, f, t)
+    # kick_one, then (predictor) the second-order estimate of v(t + dt) for the dashpots,
+    # vd = v + h F/m, wd = w + h T/I (fixed particles: their v, w), then x += dt v
+    cdef double hm, hi, f0, f1, f2, t0, t1, t2, v0, v1, v2, w0, w1, w2
+    cdef Py_ssize_t b = 3 * <Py_ssize_t>i
+    v0 = v[b]
+    v1 = v[b + 1]
+    v2 = v[b + 2]
+    w0 = w[b]
+    w1 = w[b + 1]
+    w2 = w[b + 2]
     if not fixed[i]:
+        hm = h * im[i]
+        hi = h * ii[i]
+        f0 = f[b]
+        f1 = f[b + 1]
+        f2 = f[b + 2]
+        t0 = t[b]
+        t1 = t[b + 1]
+        t2 = t[b + 2]
+        v0 = v0 + hm * f0
+        v1 = v1 + hm * f1
+        v2 = v2 + hm * f2
+        w0 = w0 + hi * t0
+        w1 = w1 + hi * t1
+        w2 = w2 + hi * t2
+        v[b] = v0
+        v[b + 1] = v1
+        v[b + 2] = v2
+        w[b] = w0
+        w[b + 1] = w1
+        w[b + 2] = w2
         if pred:
-            # second-order estimate of v(t + dt) for the dashpots
-            hm = h * im[i]
-            hi = h * ii[i]
-            for a in range(3):
-                vd[3 * i + a] = v[3 * i + a] + hm * f[3 * i + a]
-                wd[3 * i + a] = w[3 * i + a] + hi * t[3 * i + a]
+            vd[b] = v0 + hm * f0
+            vd[b + 1] = v1 + hm * f1
+            vd[b + 2] = v2 + hm * f2
+            wd[b] = w0 + hi * t0
+            wd[b + 1] = w1 + hi * t1
+            wd[b + 2] = w2 + hi * t2
     elif pred:
-        for a in range(3):
-            vd[3 * i + a] = v[3 * i + a]
-            wd[3 * i + a] = w[3 * i + a]
-    for a in range(3):
-        x[3 * i + a] += dt * v[3 * i + a]
+        vd[b] = v0
+        vd[b + 1] = v1
+        vd[b + 2] = v2
+        wd[b] = w0
+        wd[b + 1] = w1
+        wd[b + 2] = w2
+    x[b] = x[b] + dt * v0
+    x[b + 1] = x[b + 1] + dt * v1
+    x[b + 2] = x[b + 2] + dt * v2
 
 
 cdef inline void law_needs(Ctx* c, int pred) noexcept nogil:
@@ -306,6 +357,9 @@ cdef class Engine:
     cdef public long long step
     cdef public int dim
     cdef public bint mid_step, forces_valid, needs_rebuild, predict, detector_built
+    # serial force pass of linear / sliding-friction scenes through pairs_fast and walls_fast
+    # (the same numbers as the generic kernels; False: always the generic kernels)
+    cdef public bint fast_path
     cdef public int error, err_i, err_j
     cdef public double err_value
     cdef public long long rebuilds
@@ -342,6 +396,7 @@ cdef class Engine:
         self.wall_handover = True
         self.hsize = 0
         self.predict = True
+        self.fast_path = True
         self.detector_built = False
         self.threads = 0
         self.csr_valid = False
@@ -1768,7 +1823,7 @@ cdef class Engine:
         cdef const int* cpj
         cdef double* hist
         cdef double maxr
-        cdef int early, nfar
+        cdef int early, nfar, fast
         self._fill_ctx(&c, record, dt_hist, pred)
         cpi = c.pi
         cpj = c.pj
@@ -1793,7 +1848,10 @@ cdef class Engine:
             # either way).
             early = self.far_fraction >= 0.3
             nfar = 0
-            if early:
+            fast = self.fast_path and fast_ok(&c)
+            if fast:
+                nfar = pairs_fast(&c, f, t, P)
+            elif early:
                 for k in range(P):
                     i = cpi[k]
                     q = cpj[k]
@@ -1828,15 +1886,19 @@ cdef class Engine:
                                 t[3 * i + a] += buf[3 + a]
                                 t[3 * q + a] += buf[6 + a]
             self.far_fraction = nfar / <double> P if P > 0 else 0.0
-            for q in range(Q):
-                if wall_one(&c, q, buf):
-                    i = c.qp[q]
-                    k = c.qw[q]
-                    for a in range(3):
-                        f[3 * i + a] += buf[a]
-                        t[3 * i + a] += buf[3 + a]
-                        self.wforce[k, a] -= buf[a]
-                        self.wtorque[k, a] += buf[6 + a]
+            if fast:
+                if Q > 0:
+                    walls_fast(&c, f, t, Q, &self.wforce[0, 0], &self.wtorque[0, 0])
+            else:
+                for q in range(Q):
+                    if wall_one(&c, q, buf):
+                        i = c.qp[q]
+                        k = c.qw[q]
+                        for a in range(3):
+                            f[3 * i + a] += buf[a]
+                            t[3 * i + a] += buf[3 + a]
+                            self.wforce[k, a] -= buf[a]
+                            self.wtorque[k, a] += buf[6 + a]
         else:
             self._forces_threaded(&c, f, t, gx, gy, gz, nth)
         self._take_error(&c)
@@ -2139,6 +2201,564 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
             for a in range(3):
                 c.pfl[3 * k + a] = out[a]
     return 1
+
+
+# ---- the pair loop of the common scene: linear normal force, sliding friction or none --------
+# `pairs_fast` gives the same numbers as the generic path (pair_one + contact_force), operation
+# for operation, for scenes where every species pair has the linear normal law, sliding
+# friction (or no tangential part) and no rolling, torsion, adhesion or interaction range, no
+# Lees-Edwards shift and no records are due (`fast_ok`). It reads the scene's constants once,
+# scatters each contact straight into F and T (no per-pair buffer) and has no per-pair tests
+# of law ids; with the dashpot predictor, the point value serves every contact whose step
+# window meets no contact edge (the window cases call normal_force as the generic path does).
+cdef inline bint fast_ok(Ctx* c) noexcept nogil:
+    cdef int a
+    cdef const int* lw
+    cdef const double* prm
+    if c.record or c.le_on or c.rows:
+        return False
+    if c.pred and not c.dt > 0.0:
+        return False
+    for a in range(c.S * c.S):
+        lw = c.law + a * NLAW
+        prm = c.par + a * NPARAM
+        if lw[L_NORMAL] != NORMAL_LINEAR or lw[L_ROLLING] != 0 or lw[L_TORSION] != 0 \
+                or lw[L_ADHESION] != 0:
+            return False
+        if lw[L_TANGENTIAL] != TANG_NONE and (lw[L_TANGENTIAL] != TANG_SLIDING
+                                              or c.lay[H_TAN] < 0):
+            return False
+        if prm[P_RANGE] != 0.0:
+            return False
+    return True
+
+
+cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
+    """Every candidate pair of a `fast_ok` scene, scattered into f and t (serial). Returns
+    the number of candidates not interacting."""
+    cdef const double* x = c.x
+    cdef const double* v = c.v
+    cdef const double* w = c.w
+    cdef const double* vd = c.vd
+    cdef const double* wd = c.wd
+    cdef const double* r = c.r
+    cdef const double* im = c.im
+    cdef const unsigned char* fixed = c.fixed
+    cdef const int* pi = c.pi
+    cdef const int* pj = c.pj
+    cdef const int* sp = c.sp
+    cdef const signed char* img = c.img
+    cdef double* phist = c.phist
+    cdef const double* par = c.par
+    cdef const int* law = c.law
+    cdef int hstride = c.hstride, hs = c.hs, toff = c.lay[H_TAN], S = c.S
+    cdef int anyper = c.anyper, pred = c.pred, spin = c.spin
+    cdef double L0 = c.L[0], L1 = c.L[1], L2 = c.L[2]
+    cdef double dt = c.dt, maxov = c.maxov, er = c.edge_reach, hdt2 = 0.5 * dt * dt
+    cdef const double* prm = par
+    cdef int tang = law[L_TANGENTIAL] != TANG_NONE
+    cdef double kn = prm[P_KN], gn = prm[P_GN], kt = prm[P_KT], gt = prm[P_GT]
+    cdef double mus = prm[P_MUS], mud = prm[P_MUD], flo = prm[P_FLOOR]
+    cdef int a, nfar = 0, si = 0
+    # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
+    # wrap-around semantics (-fwrapv), which costs a sign extension per access
+    cdef Py_ssize_t k, i, j
+    cdef const double* xi
+    cdef const double* xj
+    cdef const double* vi
+    cdef const double* vj
+    cdef const double* wi
+    cdef const double* wj
+    cdef const double* vdi
+    cdef const double* vdj
+    cdef const double* wdi
+    cdef const double* wdj
+    cdef double* fi
+    cdef double* fj
+    cdef double* ti
+    cdef double* tj
+    cdef double d0, d1, d2, dist2, dist, rsum, delta, rmin, m, n0, n1, n2, ai, aj
+    cdef double vr0, vr1, vr2, vn, vnd, fn, imi, imj, meff, rate_h, rate_d, rp, rn, afn
+    cdef double s0, s1, s2, f0, f1, f2, ff, sc, len0, len1, sn, tq0, tq1, tq2
+    cdef double q0, q1, q2, e0, e1, e2
+    cdef double nrm[3]
+    cdef double d[3]
+    cdef double* hist
+    cdef double* s
+    for k in range(P):
+        i = pi[k]
+        j = pj[k]
+        xi = x + 3 * i
+        xj = x + 3 * j
+        fi = f + 3 * i
+        fj = f + 3 * j
+        d0 = xi[0] - xj[0]
+        d1 = xi[1] - xj[1]
+        d2 = xi[2] - xj[2]
+        if anyper:
+            if img[3 * k] | img[3 * k + 1] | img[3 * k + 2]:
+                d0 += img[3 * k] * L0
+                d1 += img[3 * k + 1] * L1
+                d2 += img[3 * k + 2] * L2
+            else:
+                # no image: what adding the zero shifts gives (a -0.0 becomes +0.0)
+                d0 = d0 + 0.0
+                d1 = d1 + 0.0
+                d2 = d2 + 0.0
+        if S != 1:
+            si = sp[i] * S + sp[j]
+            prm = par + si * NPARAM
+            tang = law[si * NLAW + L_TANGENTIAL] != TANG_NONE
+            kn = prm[P_KN]
+            gn = prm[P_GN]
+            kt = prm[P_KT]
+            gt = prm[P_GT]
+            mus = prm[P_MUS]
+            mud = prm[P_MUD]
+            flo = prm[P_FLOOR]
+        rsum = r[i] + r[j]
+        dist2 = d0 * d0 + d1 * d1 + d2 * d2
+        hist = phist + k * hstride
+        if dist2 >= rsum * rsum:
+            fn = 0.0
+            if er > 0.0 and dist2 < (rsum + er) * (rsum + er):
+                d[0] = d0
+                d[1] = d1
+                d[2] = d2
+                fn = pair_edge(c, k, i, j, d, dist2, rsum, prm, hist, nrm)
+            if hs == 3:         # sliding friction only: the spring
+                hist[0] = 0.0
+                hist[1] = 0.0
+                hist[2] = 0.0
+            else:
+                for a in range(hs):
+                    hist[a] = 0.0
+            if fn == 0.0:
+                nfar += 1
+                continue
+            for a in range(3):
+                fi[a] += fn * nrm[a]
+                fj[a] -= fn * nrm[a]
+            continue
+        dist = sqrt(dist2)
+        delta = rsum - dist
+        rmin = r[i] if r[i] < r[j] else r[j]
+        if delta > maxov * rmin and c.error == 0:
+            c.error = ERR_OVERLAP
+            c.err_i = i
+            c.err_j = j
+            c.err_value = delta
+        m = 1.0 / dist
+        n0 = d0 * m
+        n1 = d1 * m
+        n2 = d2 * m
+        ai = r[i] - 0.5 * delta
+        aj = r[j] - 0.5 * delta
+        vi = v + 3 * i
+        vj = v + 3 * j
+        wi = w + 3 * i
+        wj = w + 3 * j
+        # contact-point relative velocity (centres only without friction: w x n is normal to n)
+        vr0 = vi[0] - vj[0]
+        vr1 = vi[1] - vj[1]
+        vr2 = vi[2] - vj[2]
+        if tang:
+            vr0 = vr0 - ai * (wi[1] * n2 - wi[2] * n1) \
+                - aj * (wj[1] * n2 - wj[2] * n1)
+            vr1 = vr1 - ai * (wi[2] * n0 - wi[0] * n2) \
+                - aj * (wj[2] * n0 - wj[0] * n2)
+            vr2 = vr2 - ai * (wi[0] * n1 - wi[1] * n0) \
+                - aj * (wj[0] * n1 - wj[1] * n0)
+        vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+        if pred:
+            # the dashpot's normal velocity from the predicted centre velocities (the spins'
+            # parts of the contact-point velocities are normal to n); the predicted
+            # contact-point velocities only where a tangential dashpot reads them
+            vdi = vd + 3 * i
+            vdj = vd + 3 * j
+            e0 = vdi[0] - vdj[0]
+            e1 = vdi[1] - vdj[1]
+            e2 = vdi[2] - vdj[2]
+            vnd = e0 * n0 + e1 * n1 + e2 * n2
+            if tang and gt != 0.0:
+                wdi = wd + 3 * i
+                wdj = wd + 3 * j
+                e0 = e0 - ai * (wdi[1] * n2 - wdi[2] * n1) \
+                    - aj * (wdj[1] * n2 - wdj[2] * n1)
+                e1 = e1 - ai * (wdi[2] * n0 - wdi[0] * n2) \
+                    - aj * (wdj[2] * n0 - wdj[0] * n2)
+                e2 = e2 - ai * (wdi[0] * n1 - wdi[1] * n0) \
+                    - aj * (wdj[0] * n1 - wdj[1] * n0)
+            # 1/m* = 1/m_i + 1/m_j (fixed particles: infinite mass)
+            imi = 0.0 if fixed[i] else im[i]
+            imj = 0.0 if fixed[j] else im[j]
+            imi = imi + imj
+            rate_h = -vn
+            rate_d = -vnd
+        if delta <= 0.0:
+            # within reach by the distance test but not overlapping (rounding): contact_force's
+            # out-of-contact branch (history dropped; with the predictor, the window share)
+            fn = 0.0
+            if pred:
+                meff = 1.0 / imi if imi > 0.0 else 1e300
+                fn += normal_force(law + si * NLAW, prm, hist, c.lay, delta,
+                                   rate_h, rate_d, r[i] * r[j] / rsum, meff, dt, NULL)
+            if toff >= 0:
+                for a in range(3):
+                    hist[toff + a] = 0.0
+            q0 = fn * n0
+            q1 = fn * n1
+            q2 = fn * n2
+            if spin:
+                q0 = q0 + 0.0
+                q1 = q1 + 0.0
+                q2 = q2 + 0.0
+            fi[0] += q0
+            fi[1] += q1
+            fi[2] += q2
+            fj[0] -= q0
+            fj[1] -= q1
+            fj[2] -= q2
+            continue
+        if pred:
+            # laws.pxd normal_force, linear law, a contact whose window meets no edge
+            rp = rate_d - hdt2 * kn * rate_h * imi
+            rn = 2.0 * rp - rate_h
+            if delta - dt * rate_h > 0.0 and delta + dt * rn > 0.0:
+                fn = kn * delta + gn * rp
+                if flo != 0.0 and fn < 0.0:
+                    fn = 0.0
+            else:
+                meff = 1.0 / imi if imi > 0.0 else 1e300
+                fn = normal_force(law + si * NLAW, prm, hist, c.lay, delta,
+                                  rate_h, rate_d, r[i] * r[j] / rsum, meff, dt, NULL)
+        else:
+            fn = kn * delta + gn * (-vn)
+            if flo != 0.0 and fn < 0.0:
+                fn = 0.0
+        if tang:
+            # laws.pxd capped_spring (sliding friction): rotate the spring into the tangent
+            # plane (keeping its length), integrate, cap at the Coulomb limits
+            s = hist + toff
+            s0 = s[0]
+            s1 = s[1]
+            s2 = s[2]
+            len0 = s0 * s0 + s1 * s1 + s2 * s2
+            if len0 != 0.0:
+                sn = s0 * n0 + s1 * n1 + s2 * n2
+                s0 -= sn * n0
+                s1 -= sn * n1
+                s2 -= sn * n2
+                len1 = s0 * s0 + s1 * s1 + s2 * s2
+                if len1 > 0.0:
+                    sc = sqrt(len0 / len1)
+                    s0 *= sc
+                    s1 *= sc
+                    s2 *= sc
+            vr0 = vr0 - vn * n0
+            vr1 = vr1 - vn * n1
+            vr2 = vr2 - vn * n2
+            s0 += vr0 * dt
+            s1 += vr1 * dt
+            s2 += vr2 * dt
+            if gt != 0.0:
+                if pred:
+                    e0 = e0 - vnd * n0
+                    e1 = e1 - vnd * n1
+                    e2 = e2 - vnd * n2
+                else:
+                    e0 = vr0
+                    e1 = vr1
+                    e2 = vr2
+                f0 = -kt * s0 - gt * e0
+                f1 = -kt * s1 - gt * e1
+                f2 = -kt * s2 - gt * e2
+            else:
+                f0 = -kt * s0
+                f1 = -kt * s1
+                f2 = -kt * s2
+            ff = f0 * f0 + f1 * f1 + f2 * f2
+            afn = fabs(fn)
+            sc = mus * afn
+            if ff > sc * sc:
+                sc = mud * afn / sqrt(ff)
+                f0 *= sc
+                f1 *= sc
+                f2 *= sc
+                if kt > 0.0:
+                    if gt != 0.0:
+                        s0 = -(f0 + gt * e0) / kt
+                        s1 = -(f1 + gt * e1) / kt
+                        s2 = -(f2 + gt * e2) / kt
+                    else:
+                        s0 = -f0 / kt
+                        s1 = -f1 / kt
+                        s2 = -f2 / kt
+            s[0] = s0
+            s[1] = s1
+            s[2] = s2
+            # torque on i: -ai n x ft, on j: -aj n x ft
+            ti = t + 3 * i
+            tj = t + 3 * j
+            tq0 = n1 * f2 - n2 * f1
+            tq1 = n2 * f0 - n0 * f2
+            tq2 = n0 * f1 - n1 * f0
+            q0 = fn * n0 + f0
+            q1 = fn * n1 + f1
+            q2 = fn * n2 + f2
+            fi[0] += q0
+            fi[1] += q1
+            fi[2] += q2
+            fj[0] -= q0
+            fj[1] -= q1
+            fj[2] -= q2
+            ti[0] += -ai * tq0
+            ti[1] += -ai * tq1
+            ti[2] += -ai * tq2
+            tj[0] += -aj * tq0
+            tj[1] += -aj * tq1
+            tj[2] += -aj * tq2
+        else:
+            q0 = fn * n0
+            q1 = fn * n1
+            q2 = fn * n2
+            if spin:
+                # the generic path adds the (zero) tangential force of a frictionless pair
+                q0 = q0 + 0.0
+                q1 = q1 + 0.0
+                q2 = q2 + 0.0
+            fi[0] += q0
+            fi[1] += q1
+            fi[2] += q2
+            fj[0] -= q0
+            fj[1] -= q1
+            fj[2] -= q2
+    return nfar
+
+
+cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
+                            double* wt) noexcept nogil:
+    """Every wall candidate of a `fast_ok` scene, scattered into f, t and the walls' force
+    and torque (serial): wall_one + contact_force with the law inline, operation for
+    operation. A candidate out of contact whose step window may reach into it (dashpot
+    predictor) goes through wall_one."""
+    cdef const double* x = c.x
+    cdef const double* v = c.v
+    cdef const double* w = c.w
+    cdef const double* r = c.r
+    cdef const int* sp = c.sp
+    cdef const int* qp = c.qp
+    cdef const int* qw = c.qw
+    cdef const int* qs = c.qs
+    cdef const int* wsp = c.wsp
+    cdef const double* par = c.par
+    cdef const int* law = c.law
+    cdef int hs = c.hs, toff = c.lay[H_TAN], S = c.S, pred = c.pred, qstride = c.qstride
+    cdef double dt = c.dt, maxov = c.maxov, er = c.edge_reach
+    cdef Py_ssize_t q, p, k
+    cdef int a, lid
+    cdef const double* prm
+    cdef const double* R
+    cdef const double* wp
+    cdef const double* xp
+    cdef const double* vp
+    cdef const double* wq
+    cdef const double* wv
+    cdef double* hist
+    cdef double* s
+    cdef double d[3]
+    cdef double xl[3]
+    cdef double nl[3]
+    cdef double cpl[3]
+    cdef double buf[9]
+    cdef double dist, delta, rp, wgt, ai, n0, n1, n2, rc0, rc1, rc2, vw0, vw1, vw2
+    cdef double tp0, tp1, tp2, vr0, vr1, vr2, e0, e1, e2, vn, vnd, fn, imi, meff, kn, gn
+    cdef double kt, gt, mus, mud, rate_h, rate_d, rp2, rn, s0, s1, s2, f0, f1, f2, ff, sc
+    cdef double len0, len1, sn, afn, q0, q1, q2, tq0, tq1, tq2
+    for q in range(Q):
+        p = qp[q]
+        k = qw[q]
+        rp = r[p]
+        wgt = 1.0
+        hist = c.qhist + q * qstride
+        lid = sp[p] * S + wsp[k]
+        prm = par + lid * NPARAM
+        R = c.wrot + 9 * k
+        wp = c.wpos + 3 * k
+        xp = x + 3 * p
+        d[0] = xp[0] - wp[0]
+        d[1] = xp[1] - wp[1]
+        d[2] = xp[2] - wp[2]
+        matTvec3(R, d, xl)
+        dist = wall_contact(c.wtype[k], c.wdp + c.wdp_off[k], c.wip + c.wip_off[k], qs[q], xl,
+                            nl, cpl, &wgt)
+        delta = rp - dist
+        if delta <= -0.0:       # -P_RANGE, 0 in a fast_ok scene
+            if er > 0.0 and delta > -rp:
+                # the predictor's edge window: the generic kernel
+                if wall_one(c, <int>q, buf):
+                    for a in range(3):
+                        f[3 * p + a] += buf[a]
+                        t[3 * p + a] += buf[3 + a]
+                        wf[3 * k + a] -= buf[a]
+                        wt[3 * k + a] += buf[6 + a]
+                continue
+            if hs == 3:
+                hist[0] = 0.0
+                hist[1] = 0.0
+                hist[2] = 0.0
+            else:
+                for a in range(hs):
+                    hist[a] = 0.0
+            continue
+        if delta > maxov * rp and c.error == 0:
+            c.error = ERR_OVERLAP
+            c.err_i = <int>p
+            c.err_j = <int>(-k - 1)
+            c.err_value = delta
+        # n = R nl (matvec3)
+        n0 = R[0] * nl[0] + R[1] * nl[1] + R[2] * nl[2]
+        n1 = R[3] * nl[0] + R[4] * nl[1] + R[5] * nl[2]
+        n2 = R[6] * nl[0] + R[7] * nl[1] + R[8] * nl[2]
+        ai = rp - 0.5 * delta
+        # wall velocity at the contact point: origin velocity + w_wall x (contact - origin)
+        rc0 = xp[0] - ai * n0 - wp[0]
+        rc1 = xp[1] - ai * n1 - wp[1]
+        rc2 = xp[2] - ai * n2 - wp[2]
+        wq = c.wang + 3 * k
+        wv = c.wvel + 3 * k
+        vw0 = wq[1] * rc2 - wq[2] * rc1
+        vw1 = wq[2] * rc0 - wq[0] * rc2
+        vw2 = wq[0] * rc1 - wq[1] * rc0
+        vp = w + 3 * p
+        tp0 = vp[1] * n2 - vp[2] * n1
+        tp1 = vp[2] * n0 - vp[0] * n2
+        tp2 = vp[0] * n1 - vp[1] * n0
+        vp = v + 3 * p
+        vr0 = vp[0] - ai * tp0 - wv[0] - vw0
+        vr1 = vp[1] - ai * tp1 - wv[1] - vw1
+        vr2 = vp[2] - ai * tp2 - wv[2] - vw2
+        kn = prm[P_KN]
+        gn = prm[P_GN]
+        vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+        if pred:
+            vp = c.wd + 3 * p
+            tp0 = vp[1] * n2 - vp[2] * n1
+            tp1 = vp[2] * n0 - vp[0] * n2
+            tp2 = vp[0] * n1 - vp[1] * n0
+            vp = c.vd + 3 * p
+            e0 = vp[0] - ai * tp0 - wv[0] - vw0
+            e1 = vp[1] - ai * tp1 - wv[1] - vw1
+            e2 = vp[2] - ai * tp2 - wv[2] - vw2
+            vnd = e0 * n0 + e1 * n1 + e2 * n2
+            imi = 0.0 if c.fixed[p] else c.im[p]
+            meff = 1.0 / imi if imi > 0.0 else 1e300
+            rate_h = -vn
+            rate_d = -vnd
+            # laws.pxd normal_force, linear law, a contact whose window meets no edge
+            rp2 = rate_d - 0.5 * dt * dt * kn * rate_h / meff
+            rn = 2.0 * rp2 - rate_h
+            if delta - dt * rate_h > 0.0 and delta + dt * rn > 0.0:
+                fn = kn * delta + gn * rp2
+                if prm[P_FLOOR] != 0.0 and fn < 0.0:
+                    fn = 0.0
+            else:
+                fn = normal_force(law + lid * NLAW, prm, hist, c.lay, delta, rate_h, rate_d,
+                                  rp, meff, dt, NULL)
+        else:
+            e0 = vr0
+            e1 = vr1
+            e2 = vr2
+            vnd = vn
+            fn = kn * delta + gn * (-vnd)
+            if prm[P_FLOOR] != 0.0 and fn < 0.0:
+                fn = 0.0
+        f0 = 0.0
+        f1 = 0.0
+        f2 = 0.0
+        if law[lid * NLAW + L_TANGENTIAL] != TANG_NONE:
+            kt = prm[P_KT]
+            gt = prm[P_GT]
+            mus = prm[P_MUS]
+            mud = prm[P_MUD]
+            s = hist + toff
+            s0 = s[0]
+            s1 = s[1]
+            s2 = s[2]
+            len0 = s0 * s0 + s1 * s1 + s2 * s2
+            if len0 != 0.0:
+                sn = s0 * n0 + s1 * n1 + s2 * n2
+                s0 -= sn * n0
+                s1 -= sn * n1
+                s2 -= sn * n2
+                len1 = s0 * s0 + s1 * s1 + s2 * s2
+                if len1 > 0.0:
+                    sc = sqrt(len0 / len1)
+                    s0 *= sc
+                    s1 *= sc
+                    s2 *= sc
+            vr0 = vr0 - vn * n0
+            vr1 = vr1 - vn * n1
+            vr2 = vr2 - vn * n2
+            s0 += vr0 * dt
+            s1 += vr1 * dt
+            s2 += vr2 * dt
+            if gt != 0.0:
+                e0 = e0 - vnd * n0
+                e1 = e1 - vnd * n1
+                e2 = e2 - vnd * n2
+                f0 = -kt * s0 - gt * e0
+                f1 = -kt * s1 - gt * e1
+                f2 = -kt * s2 - gt * e2
+            else:
+                f0 = -kt * s0
+                f1 = -kt * s1
+                f2 = -kt * s2
+            ff = f0 * f0 + f1 * f1 + f2 * f2
+            afn = fabs(fn)
+            sc = mus * afn
+            if ff > sc * sc:
+                sc = mud * afn / sqrt(ff)
+                f0 *= sc
+                f1 *= sc
+                f2 *= sc
+                if kt > 0.0:
+                    if gt != 0.0:
+                        s0 = -(f0 + gt * e0) / kt
+                        s1 = -(f1 + gt * e1) / kt
+                        s2 = -(f2 + gt * e2) / kt
+                    else:
+                        s0 = -f0 / kt
+                        s1 = -f1 / kt
+                        s2 = -f2 / kt
+            s[0] = s0
+            s[1] = s1
+            s[2] = s2
+        if wgt != 1.0:
+            # a sub-element carrying a share of a distributed contact
+            fn *= wgt
+            f0 *= wgt
+            f1 *= wgt
+            f2 *= wgt
+        # torque on the particle -ai n x ft; on the wall about its origin -(rc x F)
+        tq0 = n1 * f2 - n2 * f1
+        tq1 = n2 * f0 - n0 * f2
+        tq2 = n0 * f1 - n1 * f0
+        q0 = fn * n0 + f0
+        q1 = fn * n1 + f1
+        q2 = fn * n2 + f2
+        f[3 * p] += q0
+        f[3 * p + 1] += q1
+        f[3 * p + 2] += q2
+        t[3 * p] += -ai * tq0 + 0.0
+        t[3 * p + 1] += -ai * tq1 + 0.0
+        t[3 * p + 2] += -ai * tq2 + 0.0
+        wf[3 * k] -= q0
+        wf[3 * k + 1] -= q1
+        wf[3 * k + 2] -= q2
+        wt[3 * k] += -((rc1 * q2 - rc2 * q1) + 0.0)
+        wt[3 * k + 1] += -((rc2 * q0 - rc0 * q2) + 0.0)
+        wt[3 * k + 2] += -((rc0 * q1 - rc1 * q0) + 0.0)
 
 
 cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
