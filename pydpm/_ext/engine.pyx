@@ -360,6 +360,7 @@ cdef class Engine:
     # serial force pass of linear / sliding-friction scenes through pairs_fast and walls_fast
     # (the same numbers as the generic kernels; False: always the generic kernels)
     cdef public bint fast_path
+    cdef public long fast_passes      # force passes that took pairs_fast (tests, diagnostics)
     cdef public int error, err_i, err_j
     cdef public double err_value
     cdef public long long rebuilds
@@ -397,6 +398,7 @@ cdef class Engine:
         self.hsize = 0
         self.predict = True
         self.fast_path = True
+        self.fast_passes = 0
         self.detector_built = False
         self.threads = 0
         self.csr_valid = False
@@ -1850,6 +1852,7 @@ cdef class Engine:
             nfar = 0
             fast = self.fast_path and fast_ok(&c)
             if fast:
+                self.fast_passes += 1
                 nfar = pairs_fast(&c, f, t, P)
             elif early:
                 for k in range(P):
