@@ -104,3 +104,31 @@ def test_predictor_fast_equals_generic_to_round_off(kw):
     np.testing.assert_allclose(a["x"], b["x"], rtol=0, atol=1e-14)           # m
     np.testing.assert_allclose(a["v"], b["v"], rtol=0, atol=1e-12)           # m/s
     np.testing.assert_allclose(a["w"], b["w"], rtol=0, atol=1e-9)            # rad/s
+
+
+def _run_threads(threads, predict, fast=True, steps=400, **kw):
+    sim = _scene(**kw)
+    sim.threads = threads
+    sim.engine.set_threads(threads)
+    sim.engine.predict = predict
+    sim.engine.fast_path = fast
+    sim.run(steps=steps, progress=False)
+    p = sim.particles
+    return dict(x=p.position.copy(), v=p.velocity.copy(), w=p.angular_velocity.copy(),
+                wf=np.array([w.force for w in sim.walls]), fast=sim.engine.fast_passes)
+
+
+@pytest.mark.parametrize("predict", [False, True])
+@pytest.mark.parametrize("kw", [dict(), dict(periodic=True, species_count=2)],
+                         ids=["box", "periodic-two-species"])
+def test_threaded_fast_path_same_for_one_and_two_threads(kw, predict):
+    """Fixed chunks, each scattered in list order, added in chunk order: 1 and 2 threads
+    give identical states; against the serial fast path only the summation order differs."""
+    a = _run_threads(1, predict, **kw)
+    b = _run_threads(2, predict, **kw)
+    s = _run(True, predict, steps=400, **kw)
+    assert a["fast"] > 300 and b["fast"] > 300
+    for key in ("x", "v", "w", "wf"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    np.testing.assert_allclose(a["x"], s["x"], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(a["v"], s["v"], rtol=0, atol=1e-12)

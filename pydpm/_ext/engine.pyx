@@ -33,6 +33,11 @@ cdef enum:
     NMOTION_PAR = 8           # motion parameter row: (a_xyz, f, phase, pivot offset b_xyz)
 
 cdef enum:
+    # threaded fast path: the pair list is cut into this many fixed chunks, each scattered
+    # serially into its own force buffer and summed in chunk order (independent of threads)
+    FAST_CHUNKS = 4
+
+cdef enum:
     ERR_NONE = 0
     ERR_OVERLAP = 1
     ERR_NONFINITE = 2
@@ -369,6 +374,7 @@ cdef class Engine:
     cdef public int threads
     cdef bint carry_by_key          # the pair list holds bare (key, history) rows
     cdef double[:, ::1] pf, qf
+    cdef double[::1] fbuf, tbuf       # threaded fast path: chunks 1.. force/torque buffers
     cdef int[::1] csr_start, csr_k, wcsr_start, wcsr_q
     cdef bint csr_valid
     cdef public int le_on, le_f, le_g
@@ -411,6 +417,8 @@ cdef class Engine:
         self.vd = np.zeros((1, 3))
         self.wd = np.zeros((1, 3))
         self.pf = np.zeros((1, 9))
+        self.fbuf = np.zeros(1)
+        self.tbuf = np.zeros(1)
         self.qf = np.zeros((1, 9))
         self.prec = np.zeros((0, NREC))
         self.qrec = np.zeros((0, NREC))
@@ -1460,6 +1468,9 @@ cdef class Engine:
             self.pf = np.empty((max(P, 1) + P // 4, 9))
         if self.qf.shape[0] < max(Q, 1):
             self.qf = np.empty((max(Q, 1) + Q // 4, 9))
+        if self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
+            self.fbuf = np.empty(3 * (n + n // 4) * (FAST_CHUNKS - 1))
+            self.tbuf = np.empty(3 * (n + n // 4) * (FAST_CHUNKS - 1))
         self.csr_valid = True
 
     def _alloc_records(self):
@@ -1853,7 +1864,7 @@ cdef class Engine:
             fast = self.fast_path and fast_ok(&c)
             if fast:
                 self.fast_passes += 1
-                nfar = pairs_fast(&c, f, t, P)
+                nfar = pairs_fast(&c, f, t, 0, P)
             elif early:
                 for k in range(P):
                     i = cpi[k]
@@ -1906,6 +1917,58 @@ cdef class Engine:
             self._forces_threaded(&c, f, t, gx, gy, gz, nth)
         self._take_error(&c)
 
+    cdef void _forces_fast_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
+                                    double gz, int nth) noexcept nogil:
+        """The fast kernels on threads: the pair list is cut into FAST_CHUNKS fixed chunks;
+        each chunk is scattered serially (pairs_fast, in list order) into its own buffers
+        (chunk 0 into f and t after gravity) and the buffers are added per particle in chunk
+        order, so the result does not depend on the number of threads. Wall contacts follow
+        serially (walls_fast)."""
+        cdef Py_ssize_t i, n = self.n, P = self.npairs, Q = self.nq, ch, a, k0, k1
+        cdef double m
+        cdef double* fb = &self.fbuf[0]
+        cdef double* tb = &self.tbuf[0]
+        cdef Ctx cc[FAST_CHUNKS]
+        cdef int nfc[FAST_CHUNKS]
+        cdef int nfar = 0
+        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+            m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
+            f[3 * i] = m * gx
+            f[3 * i + 1] = m * gy
+            f[3 * i + 2] = m * gz
+            for a in range(3):
+                t[3 * i + a] = 0.0
+            for ch in range(FAST_CHUNKS - 1):
+                for a in range(3):
+                    fb[3 * (ch * n + i) + a] = 0.0
+                    tb[3 * (ch * n + i) + a] = 0.0
+        for ch in range(FAST_CHUNKS):
+            cc[ch] = c[0]
+        for ch in prange(FAST_CHUNKS, nogil=True, schedule="static", chunksize=1,
+                         num_threads=nth):
+            k0 = (P * ch) // FAST_CHUNKS
+            k1 = (P * (ch + 1)) // FAST_CHUNKS
+            if ch == 0:
+                nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
+            else:
+                nfc[ch] = pairs_fast(&cc[ch], fb + 3 * (ch - 1) * n, tb + 3 * (ch - 1) * n,
+                                     k0, k1)
+        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+            for ch in range(FAST_CHUNKS - 1):
+                for a in range(3):
+                    f[3 * i + a] += fb[3 * (ch * n + i) + a]
+                    t[3 * i + a] += tb[3 * (ch * n + i) + a]
+        for ch in range(FAST_CHUNKS):
+            nfar += nfc[ch]
+            if cc[ch].error and c.error == 0:     # the first error in list order
+                c.error = cc[ch].error
+                c.err_i = cc[ch].err_i
+                c.err_j = cc[ch].err_j
+                c.err_value = cc[ch].err_value
+        self.far_fraction = nfar / <double> P if P > 0 else 0.0
+        if Q > 0:
+            walls_fast(c, f, t, Q, &self.wforce[0, 0], &self.wtorque[0, 0])
+
     cdef void _forces_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
                                double gz, int nth) noexcept nogil:
         cdef int i, k, q, a, e, n = self.n, P = self.npairs, Q = self.nq
@@ -1917,7 +1980,12 @@ cdef class Engine:
         cdef const int* wq = &self.wcsr_q[0] if Q else NULL
         cdef double m, f0, f1, f2, t0, t1, t2
         cdef int kk, role
-        cdef double maxr = max_range(c)
+        cdef double maxr
+        if self.fast_path and fast_ok(c, True) and self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1):
+            self.fast_passes += 1
+            self._forces_fast_threaded(c, f, t, gx, gy, gz, nth)
+            return
+        maxr = max_range(c)
         # the serial loop's early-out rule (the same result either way): the cheap far test
         # first only while at least 30 % of the candidates were beyond reach at the last step
         cdef int early = self.far_fraction >= 0.3
@@ -2214,11 +2282,12 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
 # scatters each contact straight into F and T (no per-pair buffer) and has no per-pair tests
 # of law ids; with the dashpot predictor, the point value serves every contact whose step
 # window meets no contact edge (the window cases call normal_force as the generic path does).
-cdef inline bint fast_ok(Ctx* c) noexcept nogil:
+cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
+    # threaded: the chunked fast path of _forces_threaded (it needs no per-contact rows)
     cdef int a
     cdef const int* lw
     cdef const double* prm
-    if c.record or c.le_on or c.rows:
+    if c.record or c.le_on or (c.rows and not threaded):
         return False
     if c.pred and not c.dt > 0.0:
         return False
@@ -2236,9 +2305,10 @@ cdef inline bint fast_ok(Ctx* c) noexcept nogil:
     return True
 
 
-cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
-    """Every candidate pair of a `fast_ok` scene, scattered into f and t (serial). Returns
-    the number of candidates not interacting."""
+cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
+                           Py_ssize_t k1) noexcept nogil:
+    """Candidate pairs k0 <= k < k1 of a `fast_ok` scene, scattered into f and t in list
+    order. Returns the number of candidates not interacting."""
     cdef const double* x = c.x
     cdef const double* v = c.v
     cdef const double* w = c.w
@@ -2288,7 +2358,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, int P) noexcept nogil:
     cdef double d[3]
     cdef double* hist
     cdef double* s
-    for k in range(P):
+    for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
         xi = x + 3 * i
