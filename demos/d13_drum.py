@@ -9,11 +9,10 @@ small-particle fraction against distance from the bed centre).
 (d = 2 mm +-5 %) in a drum of radius 15 d with periodic ends, 40 % filled, at Froude number
 0.04; after filling and a quarter revolution of spin-up it times ``--revolutions`` revolutions
 and prints the wall-clock and CPU time per revolution. Measured for N = 10,000 (74,745 steps
-per revolution; docs/demos.md): on the quiet machine 5.3-6.1 min wall clock per revolution
-(5.0-5.9 min CPU; plain velocity Verlet, ``predict = False``, ~4.0 min); earlier, at load ~4,
-serial, 5.7 min wall clock (4.9 min CPU, 0.39 us per
-particle-step) per revolution on the shared 2-core machine at load ~4; ``--threads 2`` did
-not help while other jobs used the cores (9.4 min).
+per revolution; docs/demos.md): on the quiet machine, with the engine's fast path (session 4),
+4.0 min wall clock per revolution (3.7-3.9 min CPU, 0.30-0.31 us per particle-step, default
+integrator); before it 5.3-6.1 min. ``--threads 2`` did not help while other jobs used the
+cores.
 
     python demos/d13_drum.py [--smoke] [--bidisperse] [--out DIR]
     python demos/d13_drum.py --particles 10000 [--threads 2] [--revolutions 1] [--out DIR]
