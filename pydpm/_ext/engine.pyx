@@ -2305,6 +2305,76 @@ cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
     return True
 
 
+cdef inline void slide_fast(double* s, double n0, double n1, double n2, double vr0,
+                            double vr1, double vr2, double vn, bint use_e, double e0,
+                            double e1, double e2, double vnd, double kt, double gt,
+                            double mus, double mud, double fn, double dt,
+                            double* ft) noexcept nogil:
+    """laws.pxd capped_spring for sliding friction on scalars (the fast kernels): rotate the
+    spring s (history) into the tangent plane keeping its length, integrate it with the
+    tangential part of the contact-point velocity vr, force -kt s - gt e with e the
+    tangential part of the dashpot velocity (use_e: e - (e.n) n from e and vnd = e.n;
+    otherwise the tangential vr), capped at the Coulomb limits; ft = the tangential force."""
+    cdef double s0 = s[0], s1 = s[1], s2 = s[2], len0, len1, sn, sc, f0, f1, f2, ff, afn
+    len0 = s0 * s0 + s1 * s1 + s2 * s2
+    if len0 != 0.0:
+        sn = s0 * n0 + s1 * n1 + s2 * n2
+        s0 -= sn * n0
+        s1 -= sn * n1
+        s2 -= sn * n2
+        len1 = s0 * s0 + s1 * s1 + s2 * s2
+        if len1 > 0.0:
+            sc = sqrt(len0 / len1)
+            s0 *= sc
+            s1 *= sc
+            s2 *= sc
+    vr0 = vr0 - vn * n0
+    vr1 = vr1 - vn * n1
+    vr2 = vr2 - vn * n2
+    s0 += vr0 * dt
+    s1 += vr1 * dt
+    s2 += vr2 * dt
+    if gt != 0.0:
+        if use_e:
+            e0 = e0 - vnd * n0
+            e1 = e1 - vnd * n1
+            e2 = e2 - vnd * n2
+        else:
+            e0 = vr0
+            e1 = vr1
+            e2 = vr2
+        f0 = -kt * s0 - gt * e0
+        f1 = -kt * s1 - gt * e1
+        f2 = -kt * s2 - gt * e2
+    else:
+        f0 = -kt * s0
+        f1 = -kt * s1
+        f2 = -kt * s2
+    ff = f0 * f0 + f1 * f1 + f2 * f2
+    afn = fabs(fn)
+    sc = mus * afn
+    if ff > sc * sc:
+        sc = mud * afn / sqrt(ff)
+        f0 *= sc
+        f1 *= sc
+        f2 *= sc
+        if kt > 0.0:
+            if gt != 0.0:
+                s0 = -(f0 + gt * e0) / kt
+                s1 = -(f1 + gt * e1) / kt
+                s2 = -(f2 + gt * e2) / kt
+            else:
+                s0 = -f0 / kt
+                s1 = -f1 / kt
+                s2 = -f2 / kt
+    s[0] = s0
+    s[1] = s1
+    s[2] = s2
+    ft[0] = f0
+    ft[1] = f1
+    ft[2] = f2
+
+
 cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
                            Py_ssize_t k1) noexcept nogil:
     """Candidate pairs k0 <= k < k1 of a `fast_ok` scene, scattered into f and t in list
@@ -2354,6 +2424,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     cdef double vr0, vr1, vr2, vn, vnd, fn, imi, imj, meff, rate_h, rate_d, rp, rn, afn
     cdef double s0, s1, s2, f0, f1, f2, ff, sc, len0, len1, sn, tq0, tq1, tq2
     cdef double q0, q1, q2, e0, e1, e2
+    cdef double ftv[3]
     cdef double nrm[3]
     cdef double d[3]
     cdef double* hist
@@ -2510,66 +2581,16 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             if flo != 0.0 and fn < 0.0:
                 fn = 0.0
         if tang:
-            # laws.pxd capped_spring (sliding friction): rotate the spring into the tangent
-            # plane (keeping its length), integrate, cap at the Coulomb limits
-            s = hist + toff
-            s0 = s[0]
-            s1 = s[1]
-            s2 = s[2]
-            len0 = s0 * s0 + s1 * s1 + s2 * s2
-            if len0 != 0.0:
-                sn = s0 * n0 + s1 * n1 + s2 * n2
-                s0 -= sn * n0
-                s1 -= sn * n1
-                s2 -= sn * n2
-                len1 = s0 * s0 + s1 * s1 + s2 * s2
-                if len1 > 0.0:
-                    sc = sqrt(len0 / len1)
-                    s0 *= sc
-                    s1 *= sc
-                    s2 *= sc
-            vr0 = vr0 - vn * n0
-            vr1 = vr1 - vn * n1
-            vr2 = vr2 - vn * n2
-            s0 += vr0 * dt
-            s1 += vr1 * dt
-            s2 += vr2 * dt
-            if gt != 0.0:
-                if pred:
-                    e0 = e0 - vnd * n0
-                    e1 = e1 - vnd * n1
-                    e2 = e2 - vnd * n2
-                else:
-                    e0 = vr0
-                    e1 = vr1
-                    e2 = vr2
-                f0 = -kt * s0 - gt * e0
-                f1 = -kt * s1 - gt * e1
-                f2 = -kt * s2 - gt * e2
+            # laws.pxd capped_spring (sliding friction), on locals
+            if pred:
+                slide_fast(hist + toff, n0, n1, n2, vr0, vr1, vr2, vn, True, e0, e1, e2, vnd,
+                           kt, gt, mus, mud, fn, dt, ftv)
             else:
-                f0 = -kt * s0
-                f1 = -kt * s1
-                f2 = -kt * s2
-            ff = f0 * f0 + f1 * f1 + f2 * f2
-            afn = fabs(fn)
-            sc = mus * afn
-            if ff > sc * sc:
-                sc = mud * afn / sqrt(ff)
-                f0 *= sc
-                f1 *= sc
-                f2 *= sc
-                if kt > 0.0:
-                    if gt != 0.0:
-                        s0 = -(f0 + gt * e0) / kt
-                        s1 = -(f1 + gt * e1) / kt
-                        s2 = -(f2 + gt * e2) / kt
-                    else:
-                        s0 = -f0 / kt
-                        s1 = -f1 / kt
-                        s2 = -f2 / kt
-            s[0] = s0
-            s[1] = s1
-            s[2] = s2
+                slide_fast(hist + toff, n0, n1, n2, vr0, vr1, vr2, vn, False, 0.0, 0.0, 0.0,
+                           0.0, kt, gt, mus, mud, fn, dt, ftv)
+            f0 = ftv[0]
+            f1 = ftv[1]
+            f2 = ftv[2]
             # torque on i: -ai n x ft, on j: -aj n x ft
             ti = t + 3 * i
             tj = t + 3 * j
@@ -2627,6 +2648,7 @@ cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
     cdef const double* par = c.par
     cdef const int* law = c.law
     cdef int hs = c.hs, toff = c.lay[H_TAN], S = c.S, pred = c.pred, qstride = c.qstride
+    cdef double ftv[3]
     cdef double dt = c.dt, maxov = c.maxov, er = c.edge_reach
     cdef Py_ssize_t q, p, k
     cdef int a, lid
@@ -2754,59 +2776,11 @@ cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
             gt = prm[P_GT]
             mus = prm[P_MUS]
             mud = prm[P_MUD]
-            s = hist + toff
-            s0 = s[0]
-            s1 = s[1]
-            s2 = s[2]
-            len0 = s0 * s0 + s1 * s1 + s2 * s2
-            if len0 != 0.0:
-                sn = s0 * n0 + s1 * n1 + s2 * n2
-                s0 -= sn * n0
-                s1 -= sn * n1
-                s2 -= sn * n2
-                len1 = s0 * s0 + s1 * s1 + s2 * s2
-                if len1 > 0.0:
-                    sc = sqrt(len0 / len1)
-                    s0 *= sc
-                    s1 *= sc
-                    s2 *= sc
-            vr0 = vr0 - vn * n0
-            vr1 = vr1 - vn * n1
-            vr2 = vr2 - vn * n2
-            s0 += vr0 * dt
-            s1 += vr1 * dt
-            s2 += vr2 * dt
-            if gt != 0.0:
-                e0 = e0 - vnd * n0
-                e1 = e1 - vnd * n1
-                e2 = e2 - vnd * n2
-                f0 = -kt * s0 - gt * e0
-                f1 = -kt * s1 - gt * e1
-                f2 = -kt * s2 - gt * e2
-            else:
-                f0 = -kt * s0
-                f1 = -kt * s1
-                f2 = -kt * s2
-            ff = f0 * f0 + f1 * f1 + f2 * f2
-            afn = fabs(fn)
-            sc = mus * afn
-            if ff > sc * sc:
-                sc = mud * afn / sqrt(ff)
-                f0 *= sc
-                f1 *= sc
-                f2 *= sc
-                if kt > 0.0:
-                    if gt != 0.0:
-                        s0 = -(f0 + gt * e0) / kt
-                        s1 = -(f1 + gt * e1) / kt
-                        s2 = -(f2 + gt * e2) / kt
-                    else:
-                        s0 = -f0 / kt
-                        s1 = -f1 / kt
-                        s2 = -f2 / kt
-            s[0] = s0
-            s[1] = s1
-            s[2] = s2
+            slide_fast(hist + toff, n0, n1, n2, vr0, vr1, vr2, vn, True, e0, e1, e2, vnd, kt, gt,
+                       mus, mud, fn, dt, ftv)
+            f0 = ftv[0]
+            f1 = ftv[1]
+            f2 = ftv[2]
         if wgt != 1.0:
             # a sub-element carrying a share of a distributed contact
             fn *= wgt
