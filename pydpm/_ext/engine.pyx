@@ -2421,14 +2421,13 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     cdef double* ti
     cdef double* tj
     cdef double d0, d1, d2, dist2, dist, rsum, delta, rmin, m, n0, n1, n2, ai, aj
-    cdef double vr0, vr1, vr2, vn, vnd, fn, imi, imj, meff, rate_h, rate_d, rp, rn, afn
-    cdef double s0, s1, s2, f0, f1, f2, ff, sc, len0, len1, sn, tq0, tq1, tq2
+    cdef double vr0, vr1, vr2, vn, vnd, fn, imi, imj, meff, rate_h, rate_d, rp, rn
+    cdef double f0, f1, f2, tq0, tq1, tq2
     cdef double q0, q1, q2, e0, e1, e2
     cdef double ftv[3]
     cdef double nrm[3]
     cdef double d[3]
     cdef double* hist
-    cdef double* s
     for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
@@ -2660,7 +2659,6 @@ cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
     cdef const double* wq
     cdef const double* wv
     cdef double* hist
-    cdef double* s
     cdef double d[3]
     cdef double xl[3]
     cdef double nl[3]
@@ -2668,8 +2666,8 @@ cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
     cdef double buf[9]
     cdef double dist, delta, rp, wgt, ai, n0, n1, n2, rc0, rc1, rc2, vw0, vw1, vw2
     cdef double tp0, tp1, tp2, vr0, vr1, vr2, e0, e1, e2, vn, vnd, fn, imi, meff, kn, gn
-    cdef double kt, gt, mus, mud, rate_h, rate_d, rp2, rn, s0, s1, s2, f0, f1, f2, ff, sc
-    cdef double len0, len1, sn, afn, q0, q1, q2, tq0, tq1, tq2
+    cdef double kt, gt, mus, mud, rate_h, rate_d, rp2, rn, f0, f1, f2
+    cdef double q0, q1, q2, tq0, tq1, tq2
     for q in range(Q):
         p = qp[q]
         k = qw[q]
