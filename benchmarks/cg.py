@@ -162,7 +162,7 @@ def main():
     print("wrote", os.path.join(out, "cg.png"))
 
 
-LABELS = {"record": "light records + hook only",
+LABELS = {"record": "pair sums + hook only (nothing accumulated)",
           "lucy_kinetic": "Lucy: density, velocity, kinetic stress",
           "lucy": "Lucy: + contact stress",
           "lucy_all": "Lucy: all fields",

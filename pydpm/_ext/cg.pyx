@@ -22,6 +22,7 @@ Cost: every item visits only the grid points inside its cutoff box (segment boun
 grown by the cutoff), so the work is items times points within reach.
 """
 from libc.math cimport sqrt, exp, log, erf, erfc, ceil, floor, fabs, nearbyint, M_PI
+from libc.string cimport memset
 
 cdef enum:
     GAUSS = 0
@@ -1342,6 +1343,101 @@ cdef extern from *:
     }
     #endif
 
+    /* Function multi-versioning: on x86-64 with GCC (>= 11) the particle kernel below is also
+       compiled for x86-64-v3 (AVX2 + FMA) and chosen at load time on machines that have it. */
+    #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 11
+    #define CG_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+    #else
+    #define CG_CLONES
+    #endif
+
+    /* The particle part of the polynomial moments (Lucy, linear: continuous phi and Phi) for the
+       lean contact path (no fabric): for every particle its bucket key (the first grid point at
+       or above, the first within reach below and the first out of reach above; see
+       accumulate_body), then row[q * nk + m] += t^q val_m (q < 5) and, with contact sums (B !=
+       NULL, rows of bstride, values from boff), row[kb + 10 q + m] += t^q B_m (q < 6, m < 9) with
+       t = z - z_bucket. vals: 0 density, 1-3 momentum, 4-9 momentum flux (xx xy xz yy yz zz),
+       10 number, 11 volume. zero_b: clear the B rows after reading them. Returns 0, or 2 if a
+       bucket offset is out of range. */
+    /* y[0..9] += p x[0..9], written out for the vectorizer */
+    static inline __attribute__((always_inline)) void cg_axpy10(double *__restrict y, double p,
+                                                               const double *__restrict x)
+    {
+        y[0] += p * x[0]; y[1] += p * x[1]; y[2] += p * x[2]; y[3] += p * x[3];
+        y[4] += p * x[4]; y[5] += p * x[5]; y[6] += p * x[6]; y[7] += p * x[7];
+        y[8] += p * x[8]; y[9] += p * x[9];
+    }
+
+    CG_CLONES
+    static int cg_poly_particles(int n, const double *__restrict x, const double *__restrict v,
+                                 const double *__restrict r, const double *__restrict mass,
+                                 int dz, double gmin, double gh, double ih, int G, double c,
+                                 int A1, int nk, double *__restrict B, int bstride, int boff,
+                                 int zero_b, double *__restrict M, int mw,
+                                 unsigned char *__restrict used)
+    {
+        const int kb = 5 * nk;
+        const double cih = c * ih;
+        for (int k = 0; k < n; k++) {
+            const double z = x[3 * k + dz], mk = mass[k];
+            const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
+            double vals[12];
+            vals[0] = mk;
+            vals[1] = mk * v0;
+            vals[2] = mk * v1;
+            vals[3] = mk * v2;
+            vals[4] = vals[1] * v0;
+            vals[5] = vals[1] * v1;
+            vals[6] = vals[1] * v2;
+            vals[7] = vals[2] * v1;
+            vals[8] = vals[2] * v2;
+            vals[9] = vals[3] * v2;
+            vals[10] = 1.0;
+            vals[11] = 4.0 / 3.0 * M_PI * r[k] * r[k] * r[k];
+            const double t = (z - gmin) * ih;
+            const int g = t <= 0.0 ? 0 : (t >= G ? G : (int)t + 1);
+            double u = t - cih;
+            const int lo = u < 0.0 ? 0 : (u >= G ? G : (int)u + 1);
+            u = t + cih;
+            const int hi = u <= 0.0 ? 0 : (u >= G ? G : (int)u + 1);
+            if (g - lo >= A1 || hi - g >= A1 || g < lo || hi < g)
+                return 2;
+            const int key = (g * A1 + (g - lo)) * A1 + (hi - g);
+            used[key] = 1;
+            double *__restrict row = M + (Py_ssize_t)key * mw;
+            const double tt = z - (gmin + g * gh);
+            double tp[6];
+            tp[0] = 1.0;
+            tp[1] = tt;
+            tp[2] = tt * tt;
+            tp[3] = tp[2] * tt;
+            tp[4] = tp[2] * tp[2];
+            tp[5] = tp[4] * tt;
+            if (nk == 10) {
+                for (int q = 0; q < 5; q++)
+                    cg_axpy10(row + 10 * q, tp[q], vals);
+            } else {
+                for (int q = 0; q < 5; q++)
+                    for (int m = 0; m < nk; m++)
+                        row[q * nk + m] += tp[q] * vals[m];
+            }
+            if (B != NULL) {
+                double *__restrict b = B + (Py_ssize_t)bstride * k + boff;
+                double bv[10];
+                for (int m = 0; m < 9; m++)
+                    bv[m] = b[m];
+                bv[9] = 0.0;
+                if (zero_b)
+                    for (int m = 0; m < bstride; m++)
+                        B[(Py_ssize_t)bstride * k + m] = 0.0;
+                double *__restrict rb = row + kb;
+                for (int q = 0; q < 6; q++)
+                    cg_axpy10(rb + 10 * q, tp[q], bv);
+            }
+        }
+        return 0;
+    }
+
     static inline double cg_min_image(double d, double L)
     {
         if (L > 0.0 && (d > 0.5 * L || d < -0.5 * L))
@@ -1441,6 +1537,10 @@ cdef extern from * nogil:
     void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
     void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
     void cg_pm10(double* bi, double* bj, const double* T)
+    int cg_poly_particles(int n, const double* x, const double* v, const double* r,
+                          const double* mass, int dz, double gmin, double gh, double ih, int G,
+                          double c, int A1, int nk, double* B, int bstride, int boff,
+                          int zero_b, double* M, int mw, unsigned char* used)
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
                      double ctol, double* acc, int* direct)
@@ -1518,12 +1618,15 @@ cdef inline double horner6(const double* p, double t) noexcept nogil:
 cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
     cdef timespec t0, t1
     clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0)
-    accumulate_body(<AccState*>state, vw)
+    if not accumulate_body(<AccState*>state, vw) and vw.psum != NULL and vw.n > 0:
+        # the engine's pair sums must be left zero (cg_hook.pxd)
+        memset(<double*>vw.psum, 0, 10 * vw.n * sizeof(double))
     clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1)
     (<AccState*>state).seconds += (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec)
 
 
-cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
+cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
+    # returns 1 if it cleared the engine's pair sums (vw.psum) as it read them
     cdef int n = vw.n, P = vw.P, Q = vw.Q, G = s.G, dz = s.dz, ft = s.ftype, nk = s.nk
     cdef int k, i, j, m, g, i0, i1, q, gr = s.groups
     cdef int ione = 1
@@ -1553,7 +1656,9 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     cdef int* dnew
     cdef int nd
     cdef int dstride[1]
-    cdef bint fab = (gr & GR_FABRIC) != 0, cst = (gr & GR_CONTACT) != 0 and P > 0
+    # sums: the engine's per-particle pair sums (cg_hook.pxd CG_REC_PSUM) instead of pair records
+    cdef bint sums = vw.psum != NULL
+    cdef bint fab = (gr & GR_FABRIC) != 0, cst = (gr & GR_CONTACT) != 0 and (P > 0 or sums)
     cdef bint bnd = (gr & GR_BOUNDARY) != 0 and Q > 0, psi
     cdef bint poly = ft != GAUSS
     cdef int A1 = s.A1, mw = s.mw, kb = 5 * nk, lo, hi, key
@@ -1574,17 +1679,25 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         s.times[s.ntimes] = vw.time
         s.ntimes += 1
     if vw.time < s.tmin or vw.time > s.tmax:
-        return
+        return 0
     if n > s.ncap:
         s.error = 1
-        return
+        return 0
     s.count += 1
     s.tsum += vw.time
     dstride[0] = 1
     if n == 0:
-        return
+        return 0
     B[9] = 0.0
-    if P and cst and poly and not fab:
+    if sums and cst:
+        # ---- the pair sums were made by the engine's pair loop: only the pairs nearly
+        # perpendicular to the grid axis are left, their line integrals scattered directly
+        for q in range(vw.nd):
+            za = vw.pdir[11 * q]
+            zb = vw.pdir[11 * q + 1]
+            line_item(1, &za, &zb, vw.pdir + 11 * q + 2, AC_CS, 0, ft, c, w, norm, s.pc,
+                      &s.gmin, &s.gh, &s.G, dstride, W, NULL, False)
+    elif P and cst and poly and not fab:
         # ---- particle pairs, lean loop (polynomial function, no fabric): per-particle sums
         # -+ f (x) r / r_z in rows of 9 (the moments use the non-compact Phi: no steps)
         bstride = 10
@@ -1594,7 +1707,7 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             dnew = <int*>realloc(s.direct, P * sizeof(int))
             if dnew == NULL:
                 s.error = 3
-                return
+                return 0
             s.direct = dnew
             s.dcap = P
         nd = cg_pair_sums(P, vw.pi, vw.pj, vw.pact, vw.pforce, x, L0, L1, L2, dz, ctol, acc,
@@ -1745,6 +1858,21 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                        &s.gh, &s.G, dstride, W, NULL, 0, 0, NULL, False)
     # ---- particles: phi-weighted values and the Psi-weighted contact sums
     psi = cst
+    if poly and ft != HEAVISIDE and not fab:
+        # the common case in C (cg_poly_particles, with an AVX2 + FMA version)
+        if psi and sums:
+            k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
+                                  <double*>vw.psum, 10, 0, 1, s.M, mw, s.used)
+        elif psi:
+            k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
+                                  acc, bstride, boff, 1, s.M, mw, s.used)
+        else:
+            k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
+                                  NULL, 0, 0, 0, s.M, mw, s.used)
+        if k:
+            s.error = k
+            return 0
+        return 1 if (psi and sums) else 0
     for k in range(n):
         z = x[3 * k + dz]
         mk = s.mass[k]
@@ -1767,7 +1895,12 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 for m in range(6):
                     vals[AC_FAB + m] = vol * ai[A_FAB + m]
                 vals[AC_Z] = ai[A_Z]
-        if psi or fab:
+        if sums:
+            if psi:
+                ai = <double*>vw.psum + 10 * k
+                for m in range(9):
+                    B[m] = ai[m]
+        elif psi or fab:
             ai = acc + bstride * k
             for m in range(9):
                 B[m] = ai[boff + m]
@@ -1803,7 +1936,7 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 hi = 0 if u <= 0.0 else (G if u >= G else <int>u + 1)
             if g - lo >= A1 or hi - g >= A1 or g < lo or hi < g:
                 s.error = 2
-                return
+                return 0
             key = (g * A1 + (g - lo)) * A1 + (hi - g)
             s.used[key] = 1
             mrow = s.M + <Py_ssize_t>key * mw
@@ -1861,6 +1994,7 @@ cdef void accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 ps = norm * ps if u >= 0.0 else -norm * ps
                 # B[9] = 0: the padding adds nothing to the next column
                 cg_outer_add10(row + AC_CS, &ps, 1, B)
+    return 0
 
 
 cdef void shifted_coef(const double* a, int deg, double sg, double D, double* e) noexcept nogil:
@@ -1979,6 +2113,7 @@ cdef class Accumulator:
     cdef object _mass, _acc, _gidx, _W, _M, _used
     cdef public long long every, last_step
     cdef public bint needs_contacts
+    cdef public bint use_pair_sums     # offer pair_sums to the engine (False: light records)
 
     def __cinit__(self):
         self.s.direct = NULL
@@ -2031,6 +2166,7 @@ cdef class Accumulator:
         self.s.tmin = tmin
         self.s.tmax = tmax
         self.needs_contacts = (groups & (GR_FABRIC | GR_CONTACT | GR_BOUNDARY)) != 0
+        self.use_pair_sums = True
         self.every = every
         self.last_step = last_step
         self._W = np.zeros((G, NW))
@@ -2092,6 +2228,16 @@ cdef class Accumulator:
         return <size_t>&accumulate, <size_t>&self.s
 
     @property
+    def pair_sums(self):
+        """(axis, tolerance) if this accumulator can read the engine's per-particle pair sums
+        (cg_hook.pxd CG_REC_PSUM: a polynomial function, contact stress, no fabric), else
+        None; then it reads light pair records."""
+        if not self.use_pair_sums or self.s.ftype == GAUSS or not self.s.groups & GR_CONTACT \
+                or self.s.groups & GR_FABRIC:
+            return None
+        return (self.s.dz, self.s.ctol)
+
+    @property
     def error(self):
         return self.s.error
 
@@ -2129,6 +2275,9 @@ cdef class Accumulator:
         vw.qp = &qp[0] if vw.Q else NULL
         vw.qact = &qact[0] if vw.Q else NULL
         vw.qforce = &qforce[0, 0] if vw.Q else NULL
+        vw.psum = NULL
+        vw.nd = 0
+        vw.pdir = NULL
         vw.time = time
         vw.step = step
         with nogil:

@@ -8,11 +8,24 @@ after that step: particle positions, velocities and radii, and, if the hook aske
 the light contact records of that step's force pass (``record & CG_REC_LIGHT``): for every
 candidate pair its active flag and the force on ``i`` (3 doubles), for every wall candidate its
 active flag, the force on the particle and the contact point (6 doubles).
+
+A hook that coarse-grains contact stress on a 1D grid of axis ``dz`` can ask for per-particle
+pair sums instead of pair records (``record & CG_REC_PSUM``; the serial fast pair loop only, see
+engine.pyx ``pairs_fast``): for every interacting pair (i, j) with force f on i and branch vector
+r = x_i - x_j, T = f (x) r / r_dz (9 doubles, T[3a + b] = f_a r_b / r_dz) is subtracted from
+row i and added to row j of ``psum`` (n, 10: 9 values and a zero pad), in list order, except for pairs with
+|r_dz| < ``tol`` (the division would cost precision): these are listed in ``pdir`` (nd, 11)
+as x_i[dz], x_i[dz] - r_dz, f (x) r. Wall candidates get light records as above. The hook must
+leave rows 0 .. n - 1 of ``psum`` zero when it returns (it clears them as it reads them); the
+engine keeps them zero between passes. Where the fast
+loop does not run (other laws, threads, Lees-Edwards), the engine writes light records instead
+and the view's ``psum`` is NULL.
 """
 
 cdef enum:
     CG_REC_FULL = 1        # record flag bit: full records (prec, pgeo) as for sim.contacts()
     CG_REC_LIGHT = 2       # record flag bit: light records (pfl, qfl) for the CG hooks
+    CG_REC_PSUM = 4        # record flag bit: per-particle pair sums (psum, pdir) + light wall records
     CG_MAX_HOOKS = 8
 
 cdef struct CGView:
@@ -29,6 +42,9 @@ cdef struct CGView:
     const int* qp
     const unsigned char* qact
     const double* qforce       # (Q, 6): force on the particle, contact point
+    const double* psum         # (n, 10) per-particle pair sums, or NULL (then P, pi, ... are set)
+    int nd                     # pairs listed in pdir
+    const double* pdir         # (nd, 11): z_i, z_i - r_z, f (x) r
     double time
     long long step
 

@@ -15,6 +15,7 @@ import numpy as np
 from cython.parallel cimport prange
 
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
+from libc.string cimport memset
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
                               TANG_MINDLIN, TANG_NONE, TANG_SLIDING, P_KN, P_GN, P_KT, P_GT,
@@ -24,7 +25,8 @@ from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL
                               R_EEL)
 from pydpm._ext.wallgeom cimport (wall_distance, wall_candidates, wall_contact, WALL_MESH,
                                   WALL_UNION)
-from pydpm._ext.cg_hook cimport CGView, cg_hook_fn, CG_REC_FULL, CG_REC_LIGHT, CG_MAX_HOOKS
+from pydpm._ext.cg_hook cimport CGView, cg_hook_fn, CG_REC_FULL, CG_REC_LIGHT, CG_REC_PSUM, \
+    CG_MAX_HOOKS
 
 cdef enum:
     MOTION_NONE = 0
@@ -92,6 +94,11 @@ cdef struct Ctx:
     unsigned char* qact
     double* pfl              # light records (record & CG_REC_LIGHT): force on i (3)
     double* qfl              # light wall records: force on the particle, contact point (6)
+    double* psum             # record & CG_REC_PSUM: per-particle pair sums (n, 10), cg_hook.pxd
+    double* pdir             # pairs nearly perpendicular to the axis (capacity P, 11)
+    int psum_dz
+    double psum_tol
+    int nd
     const int* wtype
     const int* wdp_off
     const int* wip_off
@@ -350,6 +357,12 @@ cdef class Engine:
     cdef long long hook_every[CG_MAX_HOOKS]
     cdef long long hook_last[CG_MAX_HOOKS]
     cdef int hook_contacts[CG_MAX_HOOKS]
+    cdef int hook_sums[CG_MAX_HOOKS]     # 1: the hook reads per-particle pair sums (CG_REC_PSUM)
+    cdef double[:, ::1] psum, pdir
+    cdef int psum_dz, psum_ok, psum_dirty
+    cdef public int psum_nd                 # pairs of the last sums listed for direct scatter
+    cdef public long long psum_passes       # force passes that made pair sums (tests)
+    cdef double psum_tol
     cdef public int nhook
     cdef object hook_owners
     # scalars
@@ -429,6 +442,12 @@ cdef class Engine:
         self.pfl = np.zeros((0, 3))
         self.qfl = np.zeros((0, 6))
         self.nhook = 0
+        self.psum = np.zeros((0, 10))
+        self.pdir = np.zeros((0, 11))
+        self.psum_ok = 0
+        self.psum_nd = 0
+        self.psum_dirty = 0
+        self.psum_passes = 0
         self.hook_owners = []
         for k in range(NLAY):
             self.lay[k] = -1
@@ -1509,13 +1528,14 @@ cdef class Engine:
 
     # ---- compiled CG hooks (see cg_hook.pxd)
     cdef int _hooks_record(self, long long step) noexcept nogil:
-        """CG_REC_LIGHT if a hook that needs contacts is due after step `step`."""
-        cdef int h
+        """The record flags the hooks due after step `step` need: CG_REC_PSUM for those that
+        read pair sums, CG_REC_LIGHT for the others that need contacts."""
+        cdef int h, rec = 0
         for h in range(self.nhook):
             if self.hook_contacts[h] and step % self.hook_every[h] == 0 and \
                     step != self.hook_last[h]:
-                return CG_REC_LIGHT
-        return 0
+                rec |= CG_REC_PSUM if self.hook_sums[h] else CG_REC_LIGHT
+        return rec
 
     cdef void _call_hooks(self, int only) noexcept nogil:
         """Call the hooks due at the current step (or hook `only` if >= 0, due or not)."""
@@ -1542,10 +1562,18 @@ cdef class Engine:
             vw.qp = NULL
             vw.qact = NULL
             vw.qforce = NULL
+            vw.psum = NULL
+            vw.nd = 0
+            vw.pdir = NULL
             if self.hook_contacts[h]:
-                vw.P = self.npairs
                 vw.Q = self.nq
-                if self.npairs:
+                if self.hook_sums[h] and self.psum_ok:
+                    vw.psum = &self.psum[0, 0]
+                    vw.nd = self.psum_nd
+                    vw.pdir = &self.pdir[0, 0]
+                    self.psum_dirty = 0         # the hook clears the rows
+                elif self.npairs:
+                    vw.P = self.npairs
                     vw.pi = &self.pi[0]
                     vw.pj = &self.pj[0]
                     vw.pact = &self.pact[0]
@@ -1569,6 +1597,22 @@ cdef class Engine:
             raise ValueError(f"at most {CG_MAX_HOOKS} compiled CG hooks, got {len(hooks)}")
         cdef int h
         cdef size_t fa, sa
+        psum = None
+        for h, ob in enumerate(hooks):
+            # per-particle pair sums for the first hook that asks (``pair_sums`` = (axis,
+            # tolerance)); a hook asking for other ones gets light records
+            ps = getattr(ob, "pair_sums", None) if ob.needs_contacts else None
+            self.hook_sums[h] = 0
+            if ps is not None:
+                ps = (int(ps[0]), float(ps[1]))
+                if not 0 <= ps[0] <= 2 or not ps[1] >= 0.0:
+                    raise ValueError(f"pair_sums must be (axis 0..2, tolerance >= 0), got {ps}")
+                if psum is None or psum == ps:
+                    psum = ps
+                    self.hook_sums[h] = 1
+        if psum is not None:
+            self.psum_dz, self.psum_tol = psum
+        self.psum_ok = 0
         for h, ob in enumerate(hooks):
             fa, sa = ob.hook_address()
             if ob.every < 1:
@@ -1588,8 +1632,11 @@ cdef class Engine:
     def call_cg_hook(self, int h):
         """Evaluate installed hook `h` on the current state now: forces and light records are
         recomputed without advancing history (the dashpots with the current velocities), then
-        the forces and torques of the last step are put back, so the trajectory is unchanged
-        (e.g. the evaluation at the start of a run)."""
+        the forces and torques of the last step and the contact history are put back (a
+        non-stepping pass still rotates the friction springs into the tangent plane and caps
+        them at the Coulomb limit), so the trajectory is unchanged (e.g. the evaluation at the
+        start of a run). If the forces were not valid, this pass stands for the one the next
+        run would make, and its forces and history are kept."""
         if not 0 <= h < self.nhook:
             raise IndexError("no such hook")
         if self.needs_rebuild:
@@ -1602,8 +1649,11 @@ cdef class Engine:
             t0 = np.array(np.asarray(self.t)[:self.n])
             w0 = np.array(np.asarray(self.wforce))
             m0 = np.array(np.asarray(self.wtorque))
+            h0 = np.array(np.asarray(self.phist)[:self.npairs])
+            q0 = np.array(np.asarray(self.qhist)[:self.nq])
         with nogil:
-            self._forces(CG_REC_LIGHT if self.hook_contacts[h] else 0, 0.0, 0)
+            self._forces(0 if not self.hook_contacts[h] else
+                         (CG_REC_PSUM if self.hook_sums[h] else CG_REC_LIGHT), 0.0, 0)
         if not self.error:
             with nogil:
                 self._call_hooks(h)
@@ -1612,6 +1662,8 @@ cdef class Engine:
             np.asarray(self.t)[:self.n] = t0
             np.asarray(self.wforce)[...] = w0
             np.asarray(self.wtorque)[...] = m0
+            np.asarray(self.phist)[:self.npairs] = h0
+            np.asarray(self.qhist)[:self.nq] = q0
         self.forces_valid = True
 
     def _alloc_light(self):
@@ -1621,6 +1673,16 @@ cdef class Engine:
             self.qfl = np.zeros((max(self.nq, 1) + self.nq // 4, 6))
         if self.pact.shape[0] < max(self.npairs, 1) or self.qact.shape[0] < max(self.nq, 1):
             self._alloc_records()
+        cdef int h
+        for h in range(self.nhook):
+            if self.hook_sums[h]:
+                if self.psum.shape[0] < max(self.n, 1):
+                    self.psum = np.zeros((max(self.n, 1) + self.n // 4, 10))
+                    self.psum_dirty = 0
+                if self.pdir.shape[0] < max(self.npairs, 1):
+                    # rows are written only for the few pairs nearly perpendicular to the axis
+                    self.pdir = np.empty((max(self.npairs, 1) + self.npairs // 4, 11))
+                break
 
     cdef void _kick_drift(self) noexcept nogil:
         cdef int i, n = self.n, nth = self.threads
@@ -1796,7 +1858,12 @@ cdef class Engine:
         c.qgeo = &self.qgeo[0, 0] if record & CG_REC_FULL else NULL
         c.qact = &self.qact[0] if record else NULL
         c.pfl = &self.pfl[0, 0] if record & CG_REC_LIGHT else NULL
-        c.qfl = &self.qfl[0, 0] if record & CG_REC_LIGHT else NULL
+        c.qfl = &self.qfl[0, 0] if record & (CG_REC_LIGHT | CG_REC_PSUM) else NULL
+        c.psum = &self.psum[0, 0] if record & CG_REC_PSUM else NULL
+        c.pdir = &self.pdir[0, 0] if record & CG_REC_PSUM else NULL
+        c.psum_dz = self.psum_dz
+        c.psum_tol = self.psum_tol
+        c.nd = 0
         if self.nw:
             c.wtype = &self.wtype[0]
             c.wdp_off = &self.wdp_off[0]
@@ -1838,6 +1905,21 @@ cdef class Engine:
         cdef double maxr
         cdef int early, nfar, fast
         self._fill_ctx(&c, record, dt_hist, pred)
+        if record & CG_REC_PSUM:
+            # pair sums from the serial fast loop only; elsewhere light records (cg_hook.pxd)
+            if nth <= 0 and self.fast_path and fast_ok(&c):
+                # the hook clears the rows it reads (cg_hook.pxd); cleared here only if the
+                # last sums were not handed to it
+                if self.psum_dirty:
+                    memset(c.psum, 0, 10 * self.psum.shape[0] * sizeof(double))
+                self.psum_ok = 1
+                self.psum_dirty = 1
+                self.psum_passes += 1
+            else:
+                c.record = (c.record & ~CG_REC_PSUM) | CG_REC_LIGHT
+                c.pfl = &self.pfl[0, 0]
+                c.psum = NULL
+                self.psum_ok = 0
         cpi = c.pi
         cpj = c.pj
         maxr = max_range(&c)
@@ -1915,6 +1997,8 @@ cdef class Engine:
                             self.wtorque[k, a] += buf[6 + a]
         else:
             self._forces_threaded(&c, f, t, gx, gy, gz, nth)
+        if c.psum != NULL:
+            self.psum_nd = c.nd
         self._take_error(&c)
 
     cdef void _forces_fast_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
@@ -2117,7 +2201,7 @@ cdef inline void pair_edge_record(Ctx* c, int k, int i, double fn, const double*
     if c.record & CG_REC_FULL:
         edge_full_record(c.prec + k * NREC, c.pgeo + 7 * k, fn, nrm, c.x + 3 * i,
                          c.r[i] - 0.5 * delta, delta)
-    if c.record & CG_REC_LIGHT:
+    if c.pfl != NULL:
         for a in range(3):
             c.pfl[3 * k + a] = out[a]
 
@@ -2268,7 +2352,7 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
                 c.pgeo[7 * k + a] = nrm[a]
                 c.pgeo[7 * k + 3 + a] = x[3 * i + a] - ai * nrm[a]
             c.pgeo[7 * k + 6] = delta
-        if c.record & CG_REC_LIGHT:
+        if c.pfl != NULL:
             for a in range(3):
                 c.pfl[3 * k + a] = out[a]
     return 1
@@ -2282,12 +2366,97 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
 # scatters each contact straight into F and T (no per-pair buffer) and has no per-pair tests
 # of law ids; with the dashpot predictor, the point value serves every contact whose step
 # window meets no contact edge (the window cases call normal_force as the generic path does).
+cdef extern from *:
+    """
+    /* The per-particle pair sums of the CG hooks (engine.pyx psum_pair, cg_hook.pxd): rows of 10
+       doubles (9 values and a zero pad), the running share of the current i in 5 packed pairs. */
+    #if defined(__SSE2__)
+    #include <emmintrin.h>
+    #endif
+    typedef struct { double v[10]; } pydpm_row10;
+    static inline void pydpm_psum_add(double *__restrict bj, double *__restrict si, double a0,
+                                      double a1, double a2, double r0, double r1, double r2)
+    {
+    #if defined(__SSE2__)
+        const __m128d t0 = _mm_mul_pd(_mm_set1_pd(a0), _mm_set_pd(r1, r0));
+        const __m128d t1 = _mm_mul_pd(_mm_set_pd(a1, a0), _mm_set_pd(r0, r2));
+        const __m128d t2 = _mm_mul_pd(_mm_set1_pd(a1), _mm_set_pd(r2, r1));
+        const __m128d t3 = _mm_mul_pd(_mm_set1_pd(a2), _mm_set_pd(r1, r0));
+        const __m128d t4 = _mm_mul_pd(_mm_set_pd(0.0, a2), _mm_set_pd(0.0, r2));
+        _mm_storeu_pd(si, _mm_sub_pd(_mm_loadu_pd(si), t0));
+        _mm_storeu_pd(si + 2, _mm_sub_pd(_mm_loadu_pd(si + 2), t1));
+        _mm_storeu_pd(si + 4, _mm_sub_pd(_mm_loadu_pd(si + 4), t2));
+        _mm_storeu_pd(si + 6, _mm_sub_pd(_mm_loadu_pd(si + 6), t3));
+        _mm_storeu_pd(si + 8, _mm_sub_pd(_mm_loadu_pd(si + 8), t4));
+        _mm_storeu_pd(bj, _mm_add_pd(_mm_loadu_pd(bj), t0));
+        _mm_storeu_pd(bj + 2, _mm_add_pd(_mm_loadu_pd(bj + 2), t1));
+        _mm_storeu_pd(bj + 4, _mm_add_pd(_mm_loadu_pd(bj + 4), t2));
+        _mm_storeu_pd(bj + 6, _mm_add_pd(_mm_loadu_pd(bj + 6), t3));
+        _mm_storeu_pd(bj + 8, _mm_add_pd(_mm_loadu_pd(bj + 8), t4));
+    #else
+        const double t[9] = {a0 * r0, a0 * r1, a0 * r2, a1 * r0, a1 * r1, a1 * r2,
+                             a2 * r0, a2 * r1, a2 * r2};
+        for (int m = 0; m < 9; m++) {
+            si[m] -= t[m];
+            bj[m] += t[m];
+        }
+    #endif
+    }
+    /* row += share; share = 0 (10 values) */
+    static inline void pydpm_psum_flush(double *__restrict row, double *__restrict si)
+    {
+        for (int m = 0; m < 10; m++) {
+            row[m] += si[m];
+            si[m] = 0.0;
+        }
+    }
+    """
+    void pydpm_psum_add(double* bj, double* si, double a0, double a1, double a2, double r0,
+                        double r1, double r2) noexcept nogil
+    void pydpm_psum_flush(double* row, double* si) noexcept nogil
+
+
+cdef inline void psum_pair(Ctx* c, double* sb, Py_ssize_t* scur, Py_ssize_t i, Py_ssize_t j,
+                           double f0, double f1, double f2, double r0, double r1,
+                           double r2) noexcept nogil:
+    # the per-particle pair sums of cg_hook.pxd (CG_REC_PSUM): force f on i, branch r = x_i - x_j;
+    # rows of 10 (the last a zero pad). i's share is summed in sb (10) while i repeats (the list
+    # is grouped by i), j's added to its row
+    cdef int dz = c.psum_dz
+    cdef double rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
+    cdef double qz
+    cdef double* b
+    if fabs(rz) < c.psum_tol:
+        b = c.pdir + 11 * c.nd
+        c.nd += 1
+        b[0] = c.x[3 * i + dz]
+        b[1] = b[0] - rz
+        b[2] = f0 * r0
+        b[3] = f0 * r1
+        b[4] = f0 * r2
+        b[5] = f1 * r0
+        b[6] = f1 * r1
+        b[7] = f1 * r2
+        b[8] = f2 * r0
+        b[9] = f2 * r1
+        b[10] = f2 * r2
+        return
+    if i != scur[0]:
+        if scur[0] >= 0:
+            pydpm_psum_flush(c.psum + 10 * scur[0], sb)
+        scur[0] = i
+    qz = 1.0 / rz
+    pydpm_psum_add(c.psum + 10 * j, sb, f0 * qz, f1 * qz, f2 * qz, r0, r1, r2)
+
+
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
     # threaded: the chunked fast path of _forces_threaded (it needs no per-contact rows)
     cdef int a
     cdef const int* lw
     cdef const double* prm
-    if c.record or c.le_on or (c.rows and not threaded):
+    # light records (CG_REC_LIGHT, the CG hooks) are written by the fast kernels; full records
+    # (sim.contacts()) only by the generic ones
+    if (c.record & CG_REC_FULL) or c.le_on or (c.rows and not threaded):
         return False
     if c.pred and not c.dt > 0.0:
         return False
@@ -2403,6 +2572,14 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     cdef double kn = prm[P_KN], gn = prm[P_GN], kt = prm[P_KT], gt = prm[P_GT]
     cdef double mus = prm[P_MUS], mud = prm[P_MUD], flo = prm[P_FLOOR]
     cdef int a, nfar = 0, si = 0
+    # light records (fast_ok admits no full ones): active flag and force on i per candidate;
+    # or the per-particle pair sums (cg_hook.pxd CG_REC_PSUM)
+    cdef bint lit = c.pfl != NULL
+    cdef bint sums = c.psum != NULL
+    cdef double sb[10]
+    cdef Py_ssize_t scur = -1
+    cdef unsigned char* pact = c.pact
+    cdef double* pfl = c.pfl
     # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
     # wrap-around semantics (-fwrapv), which costs a sign extension per access
     cdef Py_ssize_t k, i, j
@@ -2428,6 +2605,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     cdef double nrm[3]
     cdef double d[3]
     cdef double* hist
+    for a in range(10):
+        sb[a] = 0.0
     for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
@@ -2477,11 +2656,19 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
                 for a in range(hs):
                     hist[a] = 0.0
             if fn == 0.0:
+                if lit:
+                    pact[k] = 0
                 nfar += 1
                 continue
             for a in range(3):
                 fi[a] += fn * nrm[a]
                 fj[a] -= fn * nrm[a]
+            if lit:
+                pact[k] = 1
+                for a in range(3):
+                    pfl[3 * k + a] = fn * nrm[a]
+            if sums:
+                psum_pair(c, sb, &scur, i, j, fn * nrm[0], fn * nrm[1], fn * nrm[2], d0, d1, d2)
             continue
         dist = sqrt(dist2)
         delta = rsum - dist
@@ -2562,6 +2749,13 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[0] -= q0
             fj[1] -= q1
             fj[2] -= q2
+            if lit:
+                pact[k] = 1
+                pfl[3 * k] = q0
+                pfl[3 * k + 1] = q1
+                pfl[3 * k + 2] = q2
+            if sums:
+                psum_pair(c, sb, &scur, i, j, q0, q1, q2, d0, d1, d2)
             continue
         if pred:
             # laws.pxd normal_force, linear law, a contact whose window meets no edge
@@ -2626,6 +2820,15 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[0] -= q0
             fj[1] -= q1
             fj[2] -= q2
+        if lit:
+            pact[k] = 1
+            pfl[3 * k] = q0
+            pfl[3 * k + 1] = q1
+            pfl[3 * k + 2] = q2
+        if sums:
+            psum_pair(c, sb, &scur, i, j, q0, q1, q2, d0, d1, d2)
+    if sums and scur >= 0:
+        pydpm_psum_flush(c.psum + 10 * scur, sb)
     return nfar
 
 
@@ -2668,6 +2871,7 @@ cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
     cdef double tp0, tp1, tp2, vr0, vr1, vr2, e0, e1, e2, vn, vnd, fn, imi, meff, kn, gn
     cdef double kt, gt, mus, mud, rate_h, rate_d, rp2, rn, f0, f1, f2
     cdef double q0, q1, q2, tq0, tq1, tq2
+    cdef bint lit = c.qfl != NULL       # light records (fast_ok admits no full ones)
     for q in range(Q):
         p = qp[q]
         k = qw[q]
@@ -2703,6 +2907,8 @@ cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
             else:
                 for a in range(hs):
                     hist[a] = 0.0
+            if lit:
+                c.qact[q] = 0
             continue
         if delta > maxov * rp and c.error == 0:
             c.error = ERR_OVERLAP
@@ -2804,6 +3010,14 @@ cdef inline void walls_fast(Ctx* c, double* f, double* t, int Q, double* wf,
         wt[3 * k] += -((rc1 * q2 - rc2 * q1) + 0.0)
         wt[3 * k + 1] += -((rc2 * q0 - rc0 * q2) + 0.0)
         wt[3 * k + 2] += -((rc0 * q1 - rc1 * q0) + 0.0)
+        if lit:
+            c.qact[q] = 1
+            c.qfl[6 * q] = q0
+            c.qfl[6 * q + 1] = q1
+            c.qfl[6 * q + 2] = q2
+            c.qfl[6 * q + 3] = xp[0] - ai * n0
+            c.qfl[6 * q + 4] = xp[1] - ai * n1
+            c.qfl[6 * q + 5] = xp[2] - ai * n2
 
 
 cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
@@ -2878,7 +3092,7 @@ cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
             if c.record & CG_REC_FULL:
                 edge_full_record(c.qrec + q * NREC, c.qgeo + 7 * q, fn, nrm, c.x + 3 * p, ai,
                                  delta)
-            if c.record & CG_REC_LIGHT:
+            if c.qfl != NULL:
                 for a in range(3):
                     c.qfl[6 * q + a] = out[a]
                     c.qfl[6 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
@@ -2942,7 +3156,7 @@ cdef inline int wall_one(Ctx* c, int q, double* out) noexcept nogil:
                 c.qgeo[7 * q + a] = nrm[a]
                 c.qgeo[7 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]
             c.qgeo[7 * q + 6] = delta
-        if c.record & CG_REC_LIGHT:
+        if c.qfl != NULL:
             for a in range(3):
                 c.qfl[6 * q + a] = out[a]
                 c.qfl[6 * q + 3 + a] = c.x[3 * p + a] - ai * nrm[a]

@@ -1,0 +1,155 @@
+"""Compiled runtime CG from the engine's per-particle pair sums (cg_hook.pxd CG_REC_PSUM).
+
+With a polynomial function and contact stress but no fabric, the serial fast pair loop sums
+-+ f (x) r / r_z per particle for the accumulator (pairs nearly perpendicular to the axis are
+listed for direct scatter) instead of writing pair records. Oracles: the mean of post-processing
+evaluations of every step (cg.CG on sim.contacts()), and the same accumulator reading light
+records (use_pair_sums = False) or running on threads (where the engine falls back to records).
+"""
+import numpy as np
+import pytest
+
+import pydpm
+from pydpm import cg, laws
+
+from test_cg_compiled import PostEachStep
+from test_cg_runtime import L, column
+
+FIELDS = ("density", "velocity", "kinetic_stress", "contact_stress", "boundary_stress",
+          "boundary_force_density")
+
+
+def falling():
+    sim = column(n=120, seed=5)
+    sim.run(time=0.03, progress=False)          # falling and colliding: contacts and walls
+    return sim
+
+
+def compare(avg, ref, tol):
+    assert set(avg.data) <= set(ref) and "contact_stress" in avg.data
+    for name in avg.data:
+        b = ref[name]
+        scale = max(np.abs(b).max(), 1e-300)
+        assert np.abs(avg.data[name] - b).max() <= tol * scale, name
+
+
+@pytest.mark.parametrize("fname", ["lucy", "linear"])
+@pytest.mark.parametrize("every", [1, 3])
+def test_pair_sums_equal_post_processing_of_each_step(fname, every):
+    # two copies of one run (runtime CG does not change the trajectory): the compiled
+    # accumulator on one, post-processing of every step's records on the other (a writer that
+    # needs records makes the engine write full records, which the fast loop does not)
+    a, b = falling(), falling()
+    f = cg.Lucy(2e-3) if fname == "lucy" else cg.Linear(2e-3)
+    grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+    t_min = a.time + 0.5 * a.dt
+    comp = cg.RuntimeCG(grid, f, every_steps=every, average="time", t_min=t_min, fields=FIELDS)
+    post = PostEachStep(comp.cg_for(b), every, t_min)
+    a.writers[:] = [comp]
+    b.writers[:] = [post]
+    p0 = a.engine.psum_passes
+    a.run(steps=12, progress=False)
+    b.run(steps=12, progress=False)
+    # the fast pair loop (a) and the generic one (b, full records) agree to round-off
+    assert np.allclose(a.particles.position, b.particles.position, rtol=0, atol=1e-15)
+    assert comp.compiled is not None and comp.compiled.pair_sums is not None
+    # the engine made the sums on every evaluated step (and for the run's first state)
+    assert a.engine.psum_passes - p0 == comp.count
+    assert comp.average.meta["averaged"] == post.count == 12 // every
+    compare(comp.average, post.mean(), 1e-12)
+    assert np.abs(comp.average.contact_stress).max() > 0
+    assert np.abs(comp.average.boundary_stress).max() > 0
+
+
+def row_on_a_base(n=8, threads=None):
+    """n equal beads in a touching row along x on a plane base: every contact is exactly
+    perpendicular to z (r_z = 0 up to rounding), so the pair sums must list it for direct
+    scatter; the row is tilted slightly in the second half so that r_z varies across the
+    tolerance."""
+    species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
+                                  tangential=laws.SlidingFriction())
+    g = species.add("g", density=2000.0)
+    r = 1e-3
+    species["g", "g"] = laws.LinearViscoelastic.from_collision(
+        tc=1e-3, e=0.3, mass=g.mass(r)) | {"mu": 0.5}
+    kw = {} if threads is None else {"threads": threads}
+    sim = pydpm.Simulation(species, domain=((0, 0, 0), (0.04, 0.02, 0.02)),
+                           periodic=(False, True, False), seed=1, **kw)
+    sim.add_wall(pydpm.InfinitePlane((0, 0, 1), (0, 0, 0), species="g"))
+    x = 2e-3 + np.arange(n) * 1.99e-3
+    z = np.full(n, r)
+    z[n // 2:] += np.arange(n - n // 2) * 1e-6           # r_z of 1e-6 m: above the tolerance
+    pos = np.c_[x, np.full(n, 5e-3), z]
+    sim.particles.add_many(pos, np.full(n, r), species="g")
+    return sim
+
+
+def test_pairs_perpendicular_to_the_axis_are_scattered_directly():
+    a, b = row_on_a_base(), row_on_a_base()
+    grid = cg.Grid("Z", domain=((0, 0, -2e-3), (0.04, 0.02, 5e-3)), n=40)
+    comp = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS, t_min=0.5 * a.dt)
+    post = PostEachStep(comp.cg_for(b), 1, 0.5 * b.dt)
+    a.writers[:] = [comp]
+    b.writers[:] = [post]
+    a.run(steps=5, progress=False)
+    b.run(steps=5, progress=False)
+    eng = a.engine
+    assert eng.psum_passes == 6
+    tol = comp.compiled.pair_sums[1]
+    c = b.contacts()
+    pp = c["j"] >= 0
+    x = b.particles.position
+    rz = np.abs(x[c["i"][pp], 2] - x[c["j"][pp], 2])
+    # both kinds of contact are present: listed for direct scatter and summed per particle
+    assert eng.psum_nd == int((rz < tol).sum()) and 0 < eng.psum_nd < pp.sum()
+    compare(comp.average, post.mean(), 1e-12)
+    # the compressed horizontal row carries sigma_xx > 0 (compression positive) at its height
+    assert comp.average.contact_stress[:, 0, 0].max() > 0
+
+
+def test_light_records_and_threads_give_the_same_average():
+    def run(use_sums, threads=None):
+        sim = row_on_a_base(threads=threads)
+        grid = cg.Grid("Z", domain=((0, 0, -2e-3), (0.04, 0.02, 5e-3)), n=40)
+        comp = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
+        sim.writers.append(comp)
+        sim.run(steps=1, progress=False)
+        comp.compiled.use_pair_sums = use_sums
+        sim.run(steps=20, progress=False)
+        return comp.average, sim.engine.psum_passes
+
+    a, pa = run(True)
+    b, pb = run(False)
+    c, pc = run(True, threads=1)          # threaded mode: the engine writes records instead
+    assert pa == 22 and pb == 2 and pc == 0     # 2: the first run (start and one step)
+    compare(a, b.data, 1e-12)
+    compare(a, c.data, 1e-12)
+
+
+def test_gaussian_and_fabric_read_records():
+    z = cg.Grid("Z", domain=((0, 0, 0), (L, L, 0.03)), n=20)
+    sim = column(n=16, seed=1)
+    g = cg.RuntimeCG(z, cg.Gaussian(0.7e-3), average="time", fields=FIELDS)
+    fab = cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", fields=FIELDS + ("fabric",))
+    ok = cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", fields=FIELDS)
+    for w in (g, fab, ok):
+        assert w.attach_compiled(sim)
+    assert g.compiled.pair_sums is None and fab.compiled.pair_sums is None
+    assert ok.compiled.pair_sums == (2, ok.compiled.pair_sums[1])
+
+
+@pytest.mark.parametrize("fields", [FIELDS, ("density", "boundary_stress"), None])
+def test_runtime_cg_started_on_a_colliding_state_does_not_change_it(fields):
+    # the evaluation at the start of a run recomputes the forces: it must put back the friction
+    # springs too (a non-stepping pass rotates them and caps slipping ones); this state has
+    # slipping contacts
+    a, b = falling(), falling()
+    kw = {} if fields is None else {"fields": fields}
+    b.writers.append(cg.RuntimeCG(cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60),
+                                  cg.Lucy(2e-3), average="time", **kw))
+    a.run(steps=12, progress=False)
+    b.run(steps=12, progress=False)
+    assert b.writers[0].compiled is not None
+    assert np.array_equal(a.particles.position, b.particles.position)
+    assert np.array_equal(a.particles.velocity, b.particles.velocity)
+    assert np.array_equal(a.particles.angular_velocity, b.particles.angular_velocity)
