@@ -79,6 +79,7 @@ def row_on_a_base(n=8, threads=None):
     x = 2e-3 + np.arange(n) * 1.99e-3
     z = np.full(n, r)
     z[n // 2:] += np.arange(n - n // 2) * 1e-6           # r_z of 1e-6 m: above the tolerance
+    z[1] += 1.5e-7             # r_z just below the tolerance (2e-7 m): the largest direct lines
     pos = np.c_[x, np.full(n, 5e-3), z]
     sim.particles.add_many(pos, np.full(n, r), species="g")
     return sim

@@ -1359,13 +1359,27 @@ cdef extern from *:
        t = z - z_bucket. vals: 0 density, 1-3 momentum, 4-9 momentum flux (xx xy xz yy yz zz),
        10 number, 11 volume. zero_b: clear the B rows after reading them. Returns 0, or 2 if a
        bucket offset is out of range. */
-    /* y[0..9] += p x[0..9], written out for the vectorizer */
+    /* GCC vector extensions: 4 and 2 doubles (AVX in the x86-64-v3 clone, SSE2 pairs otherwise) */
+    typedef double cg_v4 __attribute__((vector_size(32)));
+    typedef double cg_v2 __attribute__((vector_size(16)));
+    static inline __attribute__((always_inline)) cg_v4 cg_ld4(const double *p)
+    { cg_v4 v; __builtin_memcpy(&v, p, sizeof v); return v; }
+    static inline __attribute__((always_inline)) void cg_st4(double *p, cg_v4 v)
+    { __builtin_memcpy(p, &v, sizeof v); }
+    static inline __attribute__((always_inline)) cg_v2 cg_ld2(const double *p)
+    { cg_v2 v; __builtin_memcpy(&v, p, sizeof v); return v; }
+    static inline __attribute__((always_inline)) void cg_st2(double *p, cg_v2 v)
+    { __builtin_memcpy(p, &v, sizeof v); }
+
+    /* y[0..9] += p x[0..9] */
     static inline __attribute__((always_inline)) void cg_axpy10(double *__restrict y, double p,
                                                                const double *__restrict x)
     {
-        y[0] += p * x[0]; y[1] += p * x[1]; y[2] += p * x[2]; y[3] += p * x[3];
-        y[4] += p * x[4]; y[5] += p * x[5]; y[6] += p * x[6]; y[7] += p * x[7];
-        y[8] += p * x[8]; y[9] += p * x[9];
+        const cg_v4 p4 = {p, p, p, p};
+        const cg_v2 p2 = {p, p};
+        cg_st4(y, cg_ld4(y) + p4 * cg_ld4(x));
+        cg_st4(y + 4, cg_ld4(y + 4) + p4 * cg_ld4(x + 4));
+        cg_st2(y + 8, cg_ld2(y + 8) + p2 * cg_ld2(x + 8));
     }
 
     CG_CLONES
@@ -1373,15 +1387,18 @@ cdef extern from *:
                                  const double *__restrict r, const double *__restrict mass,
                                  int dz, double gmin, double gh, double ih, int G, double c,
                                  int A1, int nk, double *__restrict B, int bstride, int boff,
-                                 int zero_b, double *__restrict M, int mw,
-                                 unsigned char *__restrict used)
+                                 int zero_b, double *__restrict M, int mw, int ks, int kb,
+                                 int bs, unsigned char *__restrict used)
     {
-        const int kb = 5 * nk;
+        /* row layout: value m, power q at q * ks + m; contact sum m, power q at kb + q * bs + m
+           (interleaved for nk = 10 with contact sums: ks = bs = 20, kb = 10, 6 powers of both) */
+        const int inter = nk == 10 && ks == 20 && bs == 20 && kb == 10 && B != NULL &&
+                          bstride == 10 && boff == 0;
         const double cih = c * ih;
         for (int k = 0; k < n; k++) {
             const double z = x[3 * k + dz], mk = mass[k];
             const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
-            double vals[12];
+            double vals[20];
             vals[0] = mk;
             vals[1] = mk * v0;
             vals[2] = mk * v1;
@@ -1413,13 +1430,42 @@ cdef extern from *:
             tp[3] = tp[2] * tt;
             tp[4] = tp[2] * tp[2];
             tp[5] = tp[4] * tt;
-            if (nk == 10) {
+            if (inter) {
+                /* one 20-wide value vector (10 values, 9 contact sums and the rows' zero pad) in
+                   5 registers times 6 powers (the kinetic values' 6th power is never read) */
+                double *__restrict b = B + (Py_ssize_t)bstride * k + boff;
+                const double p0 = vals[1], p1 = vals[2], p2 = vals[3];
+                const cg_v4 V0 = {mk, p0, p1, p2};
+                const cg_v4 V1 = {p0 * v0, p0 * v1, p0 * v2, p1 * v1};
+                const cg_v4 V2 = {p1 * v2, p2 * v2, b[0], b[1]};
+                const cg_v4 V3 = cg_ld4(b + 2);
+                const cg_v4 V4 = cg_ld4(b + 6);      /* b[9]: the zero pad */
+                if (zero_b) {
+                    const cg_v4 z4 = {0.0, 0.0, 0.0, 0.0};
+                    const cg_v2 z2 = {0.0, 0.0};
+                    cg_st4(b, z4);
+                    cg_st4(b + 4, z4);
+                    cg_st2(b + 8, z2);
+                }
+                for (int q = 0; q < 6; q++) {
+                    const double p = tp[q];
+                    const cg_v4 P = {p, p, p, p};
+                    double *__restrict y = row + 20 * q;
+                    cg_st4(y, cg_ld4(y) + P * V0);
+                    cg_st4(y + 4, cg_ld4(y + 4) + P * V1);
+                    cg_st4(y + 8, cg_ld4(y + 8) + P * V2);
+                    cg_st4(y + 12, cg_ld4(y + 12) + P * V3);
+                    cg_st4(y + 16, cg_ld4(y + 16) + P * V4);
+                }
+                continue;
+            }
+            if (nk == 10 && ks == 10) {
                 for (int q = 0; q < 5; q++)
                     cg_axpy10(row + 10 * q, tp[q], vals);
             } else {
                 for (int q = 0; q < 5; q++)
                     for (int m = 0; m < nk; m++)
-                        row[q * nk + m] += tp[q] * vals[m];
+                        row[q * ks + m] += tp[q] * vals[m];
             }
             if (B != NULL) {
                 double *__restrict b = B + (Py_ssize_t)bstride * k + boff;
@@ -1432,7 +1478,7 @@ cdef extern from *:
                         B[(Py_ssize_t)bstride * k + m] = 0.0;
                 double *__restrict rb = row + kb;
                 for (int q = 0; q < 6; q++)
-                    cg_axpy10(rb + 10 * q, tp[q], bv);
+                    cg_axpy10(rb + bs * q, tp[q], bv);
             }
         }
         return 0;
@@ -1540,7 +1586,8 @@ cdef extern from * nogil:
     int cg_poly_particles(int n, const double* x, const double* v, const double* r,
                           const double* mass, int dz, double gmin, double gh, double ih, int G,
                           double c, int A1, int nk, double* B, int bstride, int boff,
-                          int zero_b, double* M, int mw, unsigned char* used)
+                          int zero_b, double* M, int mw, int ks, int kb, int bs,
+                          unsigned char* used)
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
                      double ctol, double* acc, int* direct)
@@ -1600,6 +1647,9 @@ cdef struct AccState:
     # polynomial functions: moments per bucket of particles (see accumulate_body)
     int A1             # bucket offsets s - lo and hi - s range over 0 .. A1 - 1
     int mw             # moment row width: nk * 5 (+ 60 with contact stress: 6 x (9 + 1 pad))
+    int ks             # row layout: value m, power q at q ks + m (ks = nk) and contact sum m,
+    int kb             # power q at kb + q bs + m (kb = 5 nk, bs = 10); interleaved for nk = 10
+    int bs             # with contact stress (polynomial, no fabric): ks = bs = 20, kb = 10
     double* M          # (nbk, mw) time-summed moments
     unsigned char* used  # (nbk) bucket touched
     double seconds     # CPU time spent in accumulate (thread CPU clock)
@@ -1695,8 +1745,29 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         for q in range(vw.nd):
             za = vw.pdir[11 * q]
             zb = vw.pdir[11 * q + 1]
-            line_item(1, &za, &zb, vw.pdir + 11 * q + 2, AC_CS, 0, ft, c, w, norm, s.pc,
-                      &s.gmin, &s.gh, &s.G, dstride, W, NULL, False)
+            if ft == LUCY:
+                # |z_a - z_b| < tol c: the midpoint rule with its second-order term,
+                # int_0^1 phi = phi(u_m) + L^2/24 phi''(u_m) + O(L^3 phi''') (Lucy is C^2:
+                # relative error below 1e-11 for tol = 1e-4)
+                u = 0.5 * (za + zb)
+                qz = (za - zb) * (za - zb) / 24.0
+                i0 = ceil_index((u - c - gmin) * ih, G)
+                while i0 > 0 and gmin + (i0 - 1) * gh - u > -c:
+                    i0 -= 1
+                while i0 < G and gmin + i0 * gh - u <= -c:
+                    i0 += 1
+                g = i0
+                while g < G and gmin + g * gh - u < c:
+                    t = fabs(gmin + g * gh - u)
+                    wgt = norm * (horner5(s.pc, t) + qz * (2.0 * s.pc[2] + t * (6.0 * s.pc[3]
+                                                                         + 12.0 * s.pc[4] * t)))
+                    row = W + g * NW + AC_CS
+                    for m in range(9):
+                        row[m] += wgt * vw.pdir[11 * q + 2 + m]
+                    g += 1
+            else:
+                line_item(1, &za, &zb, vw.pdir + 11 * q + 2, AC_CS, 0, ft, c, w, norm, s.pc,
+                          &s.gmin, &s.gh, &s.G, dstride, W, NULL, False)
     elif P and cst and poly and not fab:
         # ---- particle pairs, lean loop (polynomial function, no fabric): per-particle sums
         # -+ f (x) r / r_z in rows of 9 (the moments use the non-compact Phi: no steps)
@@ -1862,13 +1933,16 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         # the common case in C (cg_poly_particles, with an AVX2 + FMA version)
         if psi and sums:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  <double*>vw.psum, 10, 0, 1, s.M, mw, s.used)
+                                  <double*>vw.psum, 10, 0, 1, s.M, mw, s.ks, s.kb, s.bs,
+                                  s.used)
         elif psi:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  acc, bstride, boff, 1, s.M, mw, s.used)
+                                  acc, bstride, boff, 1, s.M, mw, s.ks, s.kb, s.bs,
+                                  s.used)
         else:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  NULL, 0, 0, 0, s.M, mw, s.used)
+                                  NULL, 0, 0, 0, s.M, mw, s.ks, s.kb, s.bs,
+                                  s.used)
         if k:
             s.error = k
             return 0
@@ -2021,7 +2095,8 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
     reach phi-weighted particle values and Phi-weighted contact sums (Phi = int_-c^u phi, the
     non-compact cumulative function, so the contact lines need no steps), and beyond reach
     above the saturated Phi = 2 half."""
-    cdef int G = s.G, A1 = s.A1, nk = s.nk, kb = 5 * s.nk, mw = s.mw, g, a, b, lo, hi, m, j
+    cdef int G = s.G, A1 = s.A1, nk = s.nk, kb = s.kb, mw = s.mw, g, a, b, lo, hi, m, j
+    cdef int ks = s.ks, bs = s.bs
     cdef int key, nbk = (G + 1) * A1 * A1, gs
     cdef bint cst = (s.groups & GR_CONTACT) != 0
     cdef double D, zs, acc_, half = s.half, norm = s.norm
@@ -2054,7 +2129,7 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
             for m in range(nk):
                 acc_ = 0.0
                 for j in range(5):
-                    acc_ += ep[j] * mrow[j * nk + m]
+                    acc_ += ep[j] * mrow[j * ks + m]
                 row[m] += norm * acc_
             if cst:
                 shifted_coef(s.qc, 5, 1.0 if g < gs else -1.0, D, eq)
@@ -2066,7 +2141,7 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
                 for m in range(9):
                     acc_ = 0.0
                     for j in range(6):
-                        acc_ += eq[j] * mrow[kb + 10 * j + m]
+                        acc_ += eq[j] * mrow[kb + bs * j + m]
                     row[AC_CS + m] += norm * acc_
         if cst:
             for m in range(9):
@@ -2175,6 +2250,15 @@ cdef class Accumulator:
         # moments of the polynomial functions: bucket (s, s - lo, hi - s)
         self.s.A1 = int(cutoff / gh) + 3
         self.s.mw = 5 * self.s.nk + (60 if groups & GR_CONTACT else 0)
+        self.s.ks = self.s.nk
+        self.s.kb = 5 * self.s.nk
+        self.s.bs = 10
+        if self.s.nk == 10 and groups & GR_CONTACT and ftype != GAUSS and ftype != HEAVISIDE:
+            # the C kernel's interleaved rows (cg_poly_particles)
+            self.s.mw = 120
+            self.s.ks = 20
+            self.s.kb = 10
+            self.s.bs = 20
         nbk = (G + 1) * self.s.A1 * self.s.A1 if ftype != GAUSS else 1
         self._M = np.zeros((nbk, self.s.mw))
         self._used = np.zeros(nbk, np.uint8)
