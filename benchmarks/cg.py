@@ -171,7 +171,7 @@ LABELS = {"record": "pair sums + hook only (nothing accumulated)",
           "python": "Python path (compiled=False), all fields"}
 
 
-def runtime(n=10_000, npoints=100, rounds=9, steps=30, chart=True):
+def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True):
     from pydpm.cg import runtime as rt
 
     r = rt.benchmark(n=n, npoints=npoints, rounds=rounds, steps=steps)

@@ -36,20 +36,26 @@ engine's compiled step loop (``pydpm/_ext/cg_hook.pxd``); after every ``every_st
 the engine calls it without the GIL and without returning to Python, and Python reads the time
 sums at the end of the run (``average``, ``times``, the files). The force pass of an evaluated
 step writes light records (active flag and force of each pair; force and contact point of each
-wall contact), only if a requested field needs contacts. Only the field groups the ``fields``
-names need are computed (e.g. ``fields=("density", "velocity", "kinetic_stress")`` records no
-contacts). Polynomial functions (Lucy, linear, Heaviside) accumulate per *bucket* of particles
-(same first grid point at or above, same first point within reach below and above) the moments
+wall contact), only if a requested field needs contacts; with a polynomial function and contact
+stress but no fabric the engine's fast pair loop instead sums ``-+ f (x) r / r_z`` per particle
+while each pair is in registers (``Accumulator.pair_sums``, ``_ext/cg_hook.pxd``), so the
+accumulator has no pair loop (where the fast loop does not run, e.g. other laws or threads, it
+reads records and sums them itself). Only the field groups the ``fields`` names need are
+computed (e.g. ``fields=("density", "velocity", "kinetic_stress")`` records no contacts).
+Polynomial functions (Lucy, linear, Heaviside) accumulate per *bucket* of particles (same first
+grid point at or above, same first point within reach below and above) the moments
 ``sum value * t^q`` (``t`` = height above the bucket's grid point; q < 5 for particle values,
-q < 6 for the contact sums ``-+ f (x) r / r_z`` weighted with the non-compact cumulative
-function Phi), exactly; the grid values follow from the moments when read, so an evaluation
-costs O(particles + contacts) independent of the grid. The Gaussian scatters each particle on
-the grid points within reach (a product recurrence for exp, erf for Phi) plus the steps of the
-contact lines. Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) and wall contacts are
-scattered directly with the exact line integrals. The time average equals the mean of
+q < 6 for the contact sums weighted with the non-compact cumulative function Phi), exactly, in
+a C kernel with an AVX2 + FMA clone; the grid values follow from the moments when read, so an
+evaluation costs O(particles + contacts) independent of the grid. The Gaussian scatters each
+particle on the grid points within reach (a product recurrence for exp, erf for Phi) plus the
+steps of the contact lines. Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) are
+scattered directly (Lucy: the midpoint rule with its second-order term; else the exact line
+integral), wall contacts with the exact line integrals. The time average equals the mean of
 :meth:`CG.evaluate` on every evaluated step's ``sim.contacts()`` to round-off
-(``tests/test_cg_compiled.py``), and the trajectory is unchanged. ``latest`` is then the state at
-the end of the run (coarse-grained when read), ``keep`` and ``series`` are unavailable.
+(``tests/test_cg_compiled.py``, ``tests/test_cg_pair_sums.py``), and the trajectory is
+unchanged (bit for bit). ``latest`` is then the state at the end of the run (coarse-grained when
+read), ``keep`` and ``series`` are unavailable.
 
 **Python-level evaluation** (everything else: snapshots, selections, 2D/3D and cylindrical grids,
 gradients, ``every`` in seconds, MPI): on the trigger, one compiled nogil pass
@@ -59,14 +65,14 @@ gradients, ``every`` in seconds, MPI): on the trigger, one compiled nogil pass
 the grid points between its ends); selections and cylindrical grids use the general
 :meth:`CG.evaluate` on ``sim.contacts()``.
 
-Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 1.9-2.5 x 10^4 contacts, Z grid of
-100 points, cutoff one diameter, every step, CPU time on the shared 2-core development machine
-at load ~5-9; the ratios vary by ~+-10 points between invocations): a time step 3.2-4.3 ms;
-light records and the hook call alone +3..10 %; Lucy with density, velocity and kinetic stress
-+2..19 % (one accumulation 0.36-0.41 ms, 10-12 % of a step: under the 20 % aimed at); Lucy with
-contact stress too +33..68 % (accumulation 1.4-1.6 ms, 37-46 % of a step: not under 20 %); Lucy
-with every field +80..107 %; Gaussian +30..39 % (kinetic) and +124..158 % (with contact stress,
-erf per particle and grid point); the Python-level path with every field +124..138 %.
+Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 1.7-2.9 x 10^4 contacts, Z grid of
+100 points, cutoff one diameter, every step, steady state (the evaluation at the start of a run
+excluded), CPU time on the shared 2-core development machine; a time step 1.9-2.3 ms, the
+ratios vary by ~+-10 points between invocations, session 5): the pair sums and the hook call
+alone +6..16 %; Lucy with density, velocity and kinetic stress +3..13 % (under the 20 % aimed
+at); Lucy with contact stress too +32..49 % (not under 20 %; before the pair sums +54..173 %);
+Lucy with every field (fabric: records and the general path) +134 %; Gaussian +50 % (kinetic)
+and +227 % (with contact stress); the Python-level path with every field +287 %.
 """
 from __future__ import annotations
 
@@ -827,8 +833,9 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
     cutoff/3). Every variant is a :class:`RuntimeCG` with ``every_steps=1`` and
     ``average="time"`` (the compiled accumulation in the engine's step loop), fields
     ``BENCH_FIELDS`` (density, velocity, kinetic and contact stress) unless said otherwise.
-    The variants are run ``rounds`` times, interleaved, each for ``steps`` steps; CPU time per
-    step (``time.process_time``), the least over the rounds (robust on a shared machine).
+    The variants are run ``rounds`` times, interleaved, each for one untimed step (the
+    evaluation at the start of its run) and then ``steps`` timed steps; CPU time per step
+    (``time.process_time``), the least over the rounds (robust on a shared machine).
 
     Returns a dict of seconds per step: ``step`` (no CG), ``record`` (light contact records
     and the hook call every step, nothing accumulated: an empty time window), ``lucy``,
@@ -866,6 +873,10 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
         for name, w in variants.items():
             if w is not None:
                 sim.writers.append(w)
+            # one untimed step first: a writer put back after the other variants' steps
+            # evaluates the current state at the start of its run (a force pass of its own),
+            # which a run of many steps pays once; the timed steps are the steady state
+            sim.run(steps=1, progress=False)
             t0 = _t.process_time()
             sim.run(steps=steps, progress=False)
             res[name] = min(res[name], (_t.process_time() - t0) / steps)
