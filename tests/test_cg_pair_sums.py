@@ -1,8 +1,9 @@
 """Compiled runtime CG from the engine's per-particle pair sums (cg_hook.pxd CG_REC_PSUM).
 
-With a polynomial function and contact stress but no fabric, the serial fast pair loop sums
+With a polynomial function (Lucy, linear) and contact stress, the serial fast pair loop sums
 -+ f (x) r / r_z per particle for the accumulator (pairs nearly perpendicular to the axis are
-listed for direct scatter) instead of writing pair records. Oracles: the mean of post-processing
+listed for direct scatter), and with fabric fields also n (x) n and the contact count, instead
+of writing pair records. Oracles: the mean of post-processing
 evaluations of every step (cg.CG on sim.contacts()), and the same accumulator reading light
 records (use_pair_sums = False) or running on threads (where the engine falls back to records).
 """
@@ -35,7 +36,8 @@ def compare(avg, ref, tol):
 
 @pytest.mark.parametrize("fname", ["lucy", "linear"])
 @pytest.mark.parametrize("every", [1, 3])
-def test_pair_sums_equal_post_processing_of_each_step(fname, every):
+@pytest.mark.parametrize("fields", ["stress", "all"])
+def test_pair_sums_equal_post_processing_of_each_step(fname, every, fields):
     # two copies of one run (runtime CG does not change the trajectory): the compiled
     # accumulator on one, post-processing of every step's records on the other (a writer that
     # needs records makes the engine write full records, which the fast loop does not)
@@ -43,7 +45,8 @@ def test_pair_sums_equal_post_processing_of_each_step(fname, every):
     f = cg.Lucy(2e-3) if fname == "lucy" else cg.Linear(2e-3)
     grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
     t_min = a.time + 0.5 * a.dt
-    comp = cg.RuntimeCG(grid, f, every_steps=every, average="time", t_min=t_min, fields=FIELDS)
+    kw = {"fields": FIELDS} if fields == "stress" else {}      # all: fabric, numbers too
+    comp = cg.RuntimeCG(grid, f, every_steps=every, average="time", t_min=t_min, **kw)
     post = PostEachStep(comp.cg_for(b), every, t_min)
     a.writers[:] = [comp]
     b.writers[:] = [post]
@@ -59,6 +62,10 @@ def test_pair_sums_equal_post_processing_of_each_step(fname, every):
     compare(comp.average, post.mean(), 1e-12)
     assert np.abs(comp.average.contact_stress).max() > 0
     assert np.abs(comp.average.boundary_stress).max() > 0
+    if fields == "all":
+        assert comp.compiled.pair_sums[2]
+        assert comp.average.contact_number_density.max() > 0
+        assert np.abs(comp.average.fabric).max() > 0
 
 
 def row_on_a_base(n=8, threads=None):
@@ -108,11 +115,14 @@ def test_pairs_perpendicular_to_the_axis_are_scattered_directly():
     assert comp.average.contact_stress[:, 0, 0].max() > 0
 
 
-def test_light_records_and_threads_give_the_same_average():
+@pytest.mark.parametrize("fields", ["stress", "all"])
+def test_light_records_and_threads_give_the_same_average(fields):
+    kw = {"fields": FIELDS} if fields == "stress" else {}
+
     def run(use_sums, threads=None):
         sim = row_on_a_base(threads=threads)
         grid = cg.Grid("Z", domain=((0, 0, -2e-3), (0.04, 0.02, 5e-3)), n=40)
-        comp = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
+        comp = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", **kw)
         sim.writers.append(comp)
         sim.run(steps=1, progress=False)
         comp.compiled.use_pair_sums = use_sums
@@ -127,16 +137,21 @@ def test_light_records_and_threads_give_the_same_average():
     compare(a, c.data, 1e-12)
 
 
-def test_gaussian_and_fabric_read_records():
+def test_which_accumulators_read_pair_sums():
     z = cg.Grid("Z", domain=((0, 0, 0), (L, L, 0.03)), n=20)
     sim = column(n=16, seed=1)
     g = cg.RuntimeCG(z, cg.Gaussian(0.7e-3), average="time", fields=FIELDS)
+    hs = cg.RuntimeCG(z, cg.Heaviside(2e-3), average="time", fields=FIELDS)
+    kin = cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", fields=("density", "fabric"))
     fab = cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", fields=FIELDS + ("fabric",))
     ok = cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", fields=FIELDS)
-    for w in (g, fab, ok):
+    for w in (g, hs, kin, fab, ok):
         assert w.attach_compiled(sim)
-    assert g.compiled.pair_sums is None and fab.compiled.pair_sums is None
-    assert ok.compiled.pair_sums == (2, ok.compiled.pair_sums[1])
+    # the Gaussian and Heaviside, and fabric without contact stress, read records
+    assert g.compiled.pair_sums is None and hs.compiled.pair_sums is None
+    assert kin.compiled.pair_sums is None
+    tol = ok.compiled.pair_sums[1]
+    assert ok.compiled.pair_sums == (2, tol, False) and fab.compiled.pair_sums == (2, tol, True)
 
 
 @pytest.mark.parametrize("fields", [FIELDS, ("density", "boundary_stress"), None])

@@ -1371,6 +1371,18 @@ cdef extern from *:
     static inline __attribute__((always_inline)) void cg_st2(double *p, cg_v2 v)
     { __builtin_memcpy(p, &v, sizeof v); }
 
+    /* y[0..n-1] += p x[0..n-1] (any n) */
+    static inline __attribute__((always_inline)) void cg_axpyn(double *__restrict y, double p,
+                                                              const double *__restrict x, int n)
+    {
+        const cg_v4 p4 = {p, p, p, p};
+        int m = 0;
+        for (; m + 4 <= n; m += 4)
+            cg_st4(y + m, cg_ld4(y + m) + p4 * cg_ld4(x + m));
+        for (; m < n; m++)
+            y[m] += p * x[m];
+    }
+
     /* y[0..9] += p x[0..9] */
     static inline __attribute__((always_inline)) void cg_axpy10(double *__restrict y, double p,
                                                                const double *__restrict x)
@@ -1388,12 +1400,12 @@ cdef extern from *:
                                  int dz, double gmin, double gh, double ih, int G, double c,
                                  int A1, int nk, double *__restrict B, int bstride, int boff,
                                  int zero_b, double *__restrict M, int mw, int ks, int kb,
-                                 int bs, unsigned char *__restrict used)
+                                 int bs, int fab, unsigned char *__restrict used)
     {
         /* row layout: value m, power q at q * ks + m; contact sum m, power q at kb + q * bs + m
            (interleaved for nk = 10 with contact sums: ks = bs = 20, kb = 10, 6 powers of both) */
         const int inter = nk == 10 && ks == 20 && bs == 20 && kb == 10 && B != NULL &&
-                          bstride == 10 && boff == 0;
+                          bstride == 10 && boff == 0 && !fab;
         const double cih = c * ih;
         for (int k = 0; k < n; k++) {
             const double z = x[3 * k + dz], mk = mass[k];
@@ -1411,6 +1423,13 @@ cdef extern from *:
             vals[9] = vals[3] * v2;
             vals[10] = 1.0;
             vals[11] = 4.0 / 3.0 * M_PI * r[k] * r[k] * r[k];
+            if (fab) {
+                /* the fabric (volume-weighted) and contact count from the pair-sum row */
+                const double *bf = B + (Py_ssize_t)bstride * k + boff;
+                for (int m = 0; m < 6; m++)
+                    vals[12 + m] = vals[11] * bf[10 + m];
+                vals[18] = bf[16];
+            }
             const double t = (z - gmin) * ih;
             const int g = t <= 0.0 ? 0 : (t >= G ? G : (int)t + 1);
             double u = t - cih;
@@ -1464,8 +1483,7 @@ cdef extern from *:
                     cg_axpy10(row + 10 * q, tp[q], vals);
             } else {
                 for (int q = 0; q < 5; q++)
-                    for (int m = 0; m < nk; m++)
-                        row[q * ks + m] += tp[q] * vals[m];
+                    cg_axpyn(row + q * ks, tp[q], vals, nk);
             }
             if (B != NULL) {
                 double *__restrict b = B + (Py_ssize_t)bstride * k + boff;
@@ -1586,7 +1604,7 @@ cdef extern from * nogil:
     int cg_poly_particles(int n, const double* x, const double* v, const double* r,
                           const double* mass, int dz, double gmin, double gh, double ih, int G,
                           double c, int A1, int nk, double* B, int bstride, int boff,
-                          int zero_b, double* M, int mw, int ks, int kb, int bs,
+                          int zero_b, double* M, int mw, int ks, int kb, int bs, int fab,
                           unsigned char* used)
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
@@ -1670,7 +1688,7 @@ cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
     clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0)
     if not accumulate_body(<AccState*>state, vw) and vw.psum != NULL and vw.n > 0:
         # the engine's pair sums must be left zero (cg_hook.pxd)
-        memset(<double*>vw.psum, 0, 10 * vw.n * sizeof(double))
+        memset(<double*>vw.psum, 0, vw.pw * vw.n * sizeof(double))
     clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1)
     (<AccState*>state).seconds += (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec)
 
@@ -1929,20 +1947,19 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                        &s.gh, &s.G, dstride, W, NULL, 0, 0, NULL, False)
     # ---- particles: phi-weighted values and the Psi-weighted contact sums
     psi = cst
-    if poly and ft != HEAVISIDE and not fab:
+    if poly and ft != HEAVISIDE and (sums or not fab):
         # the common case in C (cg_poly_particles, with an AVX2 + FMA version)
         if psi and sums:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  <double*>vw.psum, 10, 0, 1, s.M, mw, s.ks, s.kb, s.bs,
-                                  s.used)
+                                  <double*>vw.psum, vw.pw, 0, 1, s.M, mw, s.ks, s.kb, s.bs,
+                                  1 if fab else 0, s.used)
         elif psi:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  acc, bstride, boff, 1, s.M, mw, s.ks, s.kb, s.bs,
+                                  acc, bstride, boff, 1, s.M, mw, s.ks, s.kb, s.bs, 0,
                                   s.used)
         else:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  NULL, 0, 0, 0, s.M, mw, s.ks, s.kb, s.bs,
-                                  s.used)
+                                  NULL, 0, 0, 0, s.M, mw, s.ks, s.kb, s.bs, 0, s.used)
         if k:
             s.error = k
             return 0
@@ -2316,10 +2333,10 @@ cdef class Accumulator:
         """(axis, tolerance) if this accumulator can read the engine's per-particle pair sums
         (cg_hook.pxd CG_REC_PSUM: a polynomial function, contact stress, no fabric), else
         None; then it reads light pair records."""
-        if not self.use_pair_sums or self.s.ftype == GAUSS or not self.s.groups & GR_CONTACT \
-                or self.s.groups & GR_FABRIC:
+        if not self.use_pair_sums or self.s.ftype == GAUSS or self.s.ftype == HEAVISIDE or \
+                not self.s.groups & GR_CONTACT:
             return None
-        return (self.s.dz, self.s.ctol)
+        return (self.s.dz, self.s.ctol, bool(self.s.groups & GR_FABRIC))
 
     @property
     def error(self):
@@ -2360,6 +2377,7 @@ cdef class Accumulator:
         vw.qact = &qact[0] if vw.Q else NULL
         vw.qforce = &qforce[0, 0] if vw.Q else NULL
         vw.psum = NULL
+        vw.pw = 0
         vw.nd = 0
         vw.pdir = NULL
         vw.time = time

@@ -13,7 +13,9 @@ A hook that coarse-grains contact stress on a 1D grid of axis ``dz`` can ask for
 pair sums instead of pair records (``record & CG_REC_PSUM``; the serial fast pair loop only, see
 engine.pyx ``pairs_fast``): for every interacting pair (i, j) with force f on i and branch vector
 r = x_i - x_j, T = f (x) r / r_dz (9 doubles, T[3a + b] = f_a r_b / r_dz) is subtracted from
-row i and added to row j of ``psum`` (n, 10: 9 values and a zero pad), in list order, except for pairs with
+row i and added to row j of ``psum`` (n, 10: 9 values and a zero pad; or n, 18 if the hook asks
+for fabric too: then 10 .. 16 hold the sums over both particles' contacts of n (x) n, xx xy xz
+yy yz zz with n = r / |r|, and the contact count, 17 a zero pad), in list order, except for pairs with
 |r_dz| < ``tol`` (the division would cost precision): these are listed in ``pdir`` (nd, 11)
 as x_i[dz], x_i[dz] - r_dz, f (x) r. Wall candidates get light records as above. The hook must
 leave rows 0 .. n - 1 of ``psum`` zero when it returns (it clears them as it reads them); the
@@ -42,7 +44,8 @@ cdef struct CGView:
     const int* qp
     const unsigned char* qact
     const double* qforce       # (Q, 6): force on the particle, contact point
-    const double* psum         # (n, 10) per-particle pair sums, or NULL (then P, pi, ... are set)
+    const double* psum         # (n, pw) per-particle pair sums, or NULL (then P, pi, ... are set)
+    int pw                     # their row width (10, or 18 with the fabric sums)
     int nd                     # pairs listed in pdir
     const double* pdir         # (nd, 11): z_i, z_i - r_z, f (x) r
     double time

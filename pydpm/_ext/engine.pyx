@@ -94,7 +94,8 @@ cdef struct Ctx:
     unsigned char* qact
     double* pfl              # light records (record & CG_REC_LIGHT): force on i (3)
     double* qfl              # light wall records: force on the particle, contact point (6)
-    double* psum             # record & CG_REC_PSUM: per-particle pair sums (n, 10), cg_hook.pxd
+    double* psum             # record & CG_REC_PSUM: per-particle pair sums (n, pw), cg_hook.pxd
+    int pw                   # their row width: 10, or 18 with the fabric sums
     double* pdir             # pairs nearly perpendicular to the axis (capacity P, 11)
     int psum_dz
     double psum_tol
@@ -359,7 +360,7 @@ cdef class Engine:
     cdef int hook_contacts[CG_MAX_HOOKS]
     cdef int hook_sums[CG_MAX_HOOKS]     # 1: the hook reads per-particle pair sums (CG_REC_PSUM)
     cdef double[:, ::1] psum, pdir
-    cdef int psum_dz, psum_ok, psum_dirty
+    cdef int psum_dz, psum_ok, psum_dirty, psum_w
     cdef public int psum_nd                 # pairs of the last sums listed for direct scatter
     cdef public long long psum_passes       # force passes that made pair sums (tests)
     cdef double psum_tol
@@ -443,6 +444,7 @@ cdef class Engine:
         self.qfl = np.zeros((0, 6))
         self.nhook = 0
         self.psum = np.zeros((0, 10))
+        self.psum_w = 10
         self.pdir = np.zeros((0, 11))
         self.psum_ok = 0
         self.psum_nd = 0
@@ -1563,6 +1565,7 @@ cdef class Engine:
             vw.qact = NULL
             vw.qforce = NULL
             vw.psum = NULL
+            vw.pw = 0
             vw.nd = 0
             vw.pdir = NULL
             if self.hook_contacts[h]:
@@ -1571,6 +1574,7 @@ cdef class Engine:
                     vw.psum = &self.psum[0, 0]
                     vw.nd = self.psum_nd
                     vw.pdir = &self.pdir[0, 0]
+                    vw.pw = self.psum_w
                     self.psum_dirty = 0         # the hook clears the rows
                 elif self.npairs:
                     vw.P = self.npairs
@@ -1604,14 +1608,19 @@ cdef class Engine:
             ps = getattr(ob, "pair_sums", None) if ob.needs_contacts else None
             self.hook_sums[h] = 0
             if ps is not None:
-                ps = (int(ps[0]), float(ps[1]))
+                ps = (int(ps[0]), float(ps[1]), bool(ps[2]) if len(ps) > 2 else False)
                 if not 0 <= ps[0] <= 2 or not ps[1] >= 0.0:
-                    raise ValueError(f"pair_sums must be (axis 0..2, tolerance >= 0), got {ps}")
+                    raise ValueError(f"pair_sums must be (axis 0..2, tolerance >= 0[, fabric]), "
+                                     f"got {ps}")
                 if psum is None or psum == ps:
                     psum = ps
                     self.hook_sums[h] = 1
         if psum is not None:
-            self.psum_dz, self.psum_tol = psum
+            self.psum_dz, self.psum_tol = psum[0], psum[1]
+            w = 18 if psum[2] else 10
+            if w != self.psum_w:
+                self.psum_w = w
+                self.psum = np.zeros((0, w))
         self.psum_ok = 0
         for h, ob in enumerate(hooks):
             fa, sa = ob.hook_address()
@@ -1677,7 +1686,7 @@ cdef class Engine:
         for h in range(self.nhook):
             if self.hook_sums[h]:
                 if self.psum.shape[0] < max(self.n, 1):
-                    self.psum = np.zeros((max(self.n, 1) + self.n // 4, 10))
+                    self.psum = np.zeros((max(self.n, 1) + self.n // 4, self.psum_w))
                     self.psum_dirty = 0
                 if self.pdir.shape[0] < max(self.npairs, 1):
                     # rows are written only for the few pairs nearly perpendicular to the axis
@@ -1862,6 +1871,7 @@ cdef class Engine:
         c.psum = &self.psum[0, 0] if record & CG_REC_PSUM else NULL
         c.pdir = &self.pdir[0, 0] if record & CG_REC_PSUM else NULL
         c.psum_dz = self.psum_dz
+        c.pw = self.psum_w
         c.psum_tol = self.psum_tol
         c.nd = 0
         if self.nw:
@@ -1911,7 +1921,7 @@ cdef class Engine:
                 # the hook clears the rows it reads (cg_hook.pxd); cleared here only if the
                 # last sums were not handed to it
                 if self.psum_dirty:
-                    memset(c.psum, 0, 10 * self.psum.shape[0] * sizeof(double))
+                    memset(c.psum, 0, self.psum_w * self.psum.shape[0] * sizeof(double))
                 self.psum_ok = 1
                 self.psum_dirty = 1
                 self.psum_passes += 1
@@ -2402,30 +2412,66 @@ cdef extern from *:
         }
     #endif
     }
-    /* row += share; share = 0 (10 values) */
-    static inline void pydpm_psum_flush(double *__restrict row, double *__restrict si)
+    /* row += share; share = 0 (w values) */
+    static inline void pydpm_psum_flush(double *__restrict row, double *__restrict si, int w)
     {
-        for (int m = 0; m < 10; m++) {
+        for (int m = 0; m < w; m++) {
             row[m] += si[m];
             si[m] = 0.0;
         }
     }
+    /* the fabric sums at 10 .. 16 (n (x) n: xx xy xz yy yz zz, and the contact count; 17 a zero
+       pad) of both particles: n = r / |r| as the CG's record path forms it */
+    static inline void pydpm_psum_fabric(double *__restrict bj, double *__restrict si, double r0,
+                                         double r1, double r2)
+    {
+        double inv = r0 * r0 + r1 * r1 + r2 * r2;
+        inv = inv > 0.0 ? 1.0 / inv : 0.0;
+    #if defined(__SSE2__)
+        const __m128d t0 = _mm_set_pd(r0 * r1 * inv, r0 * r0 * inv);
+        const __m128d t1 = _mm_set_pd(r1 * r1 * inv, r0 * r2 * inv);
+        const __m128d t2 = _mm_set_pd(r2 * r2 * inv, r1 * r2 * inv);
+        const __m128d t3 = _mm_set_pd(0.0, 1.0);
+        _mm_storeu_pd(si + 10, _mm_add_pd(_mm_loadu_pd(si + 10), t0));
+        _mm_storeu_pd(si + 12, _mm_add_pd(_mm_loadu_pd(si + 12), t1));
+        _mm_storeu_pd(si + 14, _mm_add_pd(_mm_loadu_pd(si + 14), t2));
+        _mm_storeu_pd(si + 16, _mm_add_pd(_mm_loadu_pd(si + 16), t3));
+        _mm_storeu_pd(bj + 10, _mm_add_pd(_mm_loadu_pd(bj + 10), t0));
+        _mm_storeu_pd(bj + 12, _mm_add_pd(_mm_loadu_pd(bj + 12), t1));
+        _mm_storeu_pd(bj + 14, _mm_add_pd(_mm_loadu_pd(bj + 14), t2));
+        _mm_storeu_pd(bj + 16, _mm_add_pd(_mm_loadu_pd(bj + 16), t3));
+    #else
+        const double t[7] = {r0 * r0 * inv, r0 * r1 * inv, r0 * r2 * inv, r1 * r1 * inv,
+                             r1 * r2 * inv, r2 * r2 * inv, 1.0};
+        for (int m = 0; m < 7; m++) {
+            si[10 + m] += t[m];
+            bj[10 + m] += t[m];
+        }
+    #endif
+    }
     """
     void pydpm_psum_add(double* bj, double* si, double a0, double a1, double a2, double r0,
                         double r1, double r2) noexcept nogil
-    void pydpm_psum_flush(double* row, double* si) noexcept nogil
+    void pydpm_psum_flush(double* row, double* si, int w) noexcept nogil
+    void pydpm_psum_fabric(double* bj, double* si, double r0, double r1, double r2) noexcept nogil
 
 
 cdef inline void psum_pair(Ctx* c, double* sb, Py_ssize_t* scur, Py_ssize_t i, Py_ssize_t j,
                            double f0, double f1, double f2, double r0, double r1,
                            double r2) noexcept nogil:
     # the per-particle pair sums of cg_hook.pxd (CG_REC_PSUM): force f on i, branch r = x_i - x_j;
-    # rows of 10 (the last a zero pad). i's share is summed in sb (10) while i repeats (the list
-    # is grouped by i), j's added to its row
-    cdef int dz = c.psum_dz
+    # rows of pw (10: the contact sums and a zero pad; 18: also the fabric sums). i's share is
+    # summed in sb (pw) while i repeats (the list is grouped by i), j's added to its row
+    cdef int dz = c.psum_dz, pw = c.pw
     cdef double rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
     cdef double qz
     cdef double* b
+    if i != scur[0]:
+        if scur[0] >= 0:
+            pydpm_psum_flush(c.psum + pw * scur[0], sb, pw)
+        scur[0] = i
+    if pw == 18:
+        pydpm_psum_fabric(c.psum + pw * j, sb, r0, r1, r2)
     if fabs(rz) < c.psum_tol:
         b = c.pdir + 11 * c.nd
         c.nd += 1
@@ -2441,12 +2487,8 @@ cdef inline void psum_pair(Ctx* c, double* sb, Py_ssize_t* scur, Py_ssize_t i, P
         b[9] = f2 * r1
         b[10] = f2 * r2
         return
-    if i != scur[0]:
-        if scur[0] >= 0:
-            pydpm_psum_flush(c.psum + 10 * scur[0], sb)
-        scur[0] = i
     qz = 1.0 / rz
-    pydpm_psum_add(c.psum + 10 * j, sb, f0 * qz, f1 * qz, f2 * qz, r0, r1, r2)
+    pydpm_psum_add(c.psum + pw * j, sb, f0 * qz, f1 * qz, f2 * qz, r0, r1, r2)
 
 
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
@@ -2576,7 +2618,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     # or the per-particle pair sums (cg_hook.pxd CG_REC_PSUM)
     cdef bint lit = c.pfl != NULL
     cdef bint sums = c.psum != NULL
-    cdef double sb[10]
+    cdef double sb[18]
     cdef Py_ssize_t scur = -1
     cdef unsigned char* pact = c.pact
     cdef double* pfl = c.pfl
@@ -2605,7 +2647,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     cdef double nrm[3]
     cdef double d[3]
     cdef double* hist
-    for a in range(10):
+    for a in range(18):
         sb[a] = 0.0
     for k in range(k0, k1):
         i = pi[k]
@@ -2828,7 +2870,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
         if sums:
             psum_pair(c, sb, &scur, i, j, q0, q1, q2, d0, d1, d2)
     if sums and scur >= 0:
-        pydpm_psum_flush(c.psum + 10 * scur, sb)
+        pydpm_psum_flush(c.psum + c.pw * scur, sb, c.pw)
     return nfar
 
 
