@@ -1502,6 +1502,60 @@ cdef extern from *:
         return 0;
     }
 
+    /* The Gaussian's particle part without contact sums (density, momentum, momentum flux,
+       number and volume; nk <= 12): every particle's values times phi on the grid points with
+       |z_g - z| < c (classified exactly), phi by the product recurrence of exp, into rows of nw
+       of W. */
+    CG_CLONES
+    static void cg_gauss_particles(int n, const double *__restrict x, const double *__restrict v,
+                                   const double *__restrict r, const double *__restrict mass,
+                                   int dz, double gmin, double gh, double ih, int G, double c,
+                                   double aa, double norm, int nk, double *__restrict W, int nw)
+    {
+        const double qq = exp(-2.0 * aa * gh * gh);
+        for (int k = 0; k < n; k++) {
+            const double z = x[3 * k + dz], mk = mass[k];
+            const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
+            double vals[12];
+            vals[0] = mk;
+            vals[1] = mk * v0;
+            vals[2] = mk * v1;
+            vals[3] = mk * v2;
+            vals[4] = vals[1] * v0;
+            vals[5] = vals[1] * v1;
+            vals[6] = vals[1] * v2;
+            vals[7] = vals[2] * v1;
+            vals[8] = vals[2] * v2;
+            vals[9] = vals[3] * v2;
+            vals[10] = 1.0;
+            vals[11] = 4.0 / 3.0 * M_PI * r[k] * r[k] * r[k];
+            double s = (z - c - gmin) * ih;
+            int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
+            while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
+                i0--;
+            while (i0 < G && gmin + i0 * gh - z <= -c)
+                i0++;
+            int i1 = i0;
+            while (i1 < G && gmin + i1 * gh - z < c)
+                i1++;
+            if (i1 <= i0)
+                continue;
+            const double u = gmin + i0 * gh - z;
+            double E = exp(-aa * u * u);
+            double R = exp(-aa * (2.0 * u * gh + gh * gh));
+            double qk = qq;
+            for (int g = i0; g < i1; g++) {
+                const double wgt = norm * E;
+                E *= R;
+                R *= qk;
+                if (nk == 10)
+                    cg_axpy10(W + (Py_ssize_t)g * nw, wgt, vals);
+                else
+                    cg_axpyn(W + (Py_ssize_t)g * nw, wgt, vals, nk);
+            }
+        }
+    }
+
     static inline double cg_min_image(double d, double L)
     {
         if (L > 0.0 && (d > 0.5 * L || d < -0.5 * L))
@@ -1601,6 +1655,9 @@ cdef extern from * nogil:
     void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
     void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
     void cg_pm10(double* bi, double* bj, const double* T)
+    void cg_gauss_particles(int n, const double* x, const double* v, const double* r,
+                            const double* mass, int dz, double gmin, double gh, double ih, int G,
+                            double c, double aa, double norm, int nk, double* W, int nw)
     int cg_poly_particles(int n, const double* x, const double* v, const double* r,
                           const double* mass, int dz, double gmin, double gh, double ih, int G,
                           double c, int A1, int nk, double* B, int bstride, int boff,
@@ -1964,6 +2021,9 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             s.error = k
             return 0
         return 1 if (psi and sums) else 0
+    if ft == GAUSS and not psi and not fab:
+        cg_gauss_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W, NW)
+        return 0
     for k in range(n):
         z = x[3 * k + dz]
         mk = s.mass[k]
