@@ -842,6 +842,17 @@ cdef inline int first_at_or_above(double z, double gmin, double gh, double ih,
     return g
 
 
+cdef inline int first_in_reach(double z, double c, double gmin, double gh, double ih,
+                               int G) noexcept nogil:
+    """The first grid point with z_g - z > -c (exact floating-point classification), G if none."""
+    cdef int i0 = ceil_index((z - c - gmin) * ih, G)
+    while i0 > 0 and gmin + (i0 - 1) * gh - z > -c:
+        i0 -= 1
+    while i0 < G and gmin + i0 * gh - z <= -c:
+        i0 += 1
+    return i0
+
+
 cdef void fast_1d(Py_ssize_t n, const double* x, const double* v, const double* mass,
                   const double* rad, Py_ssize_t P, const int* pi, const int* pj,
                   const unsigned char* pact, const double* prec, int nrec, const double* pgeo,
@@ -986,11 +997,7 @@ cdef void fast_1d(Py_ssize_t n, const double* x, const double* v, const double* 
         for m in range(NA):
             ai[m] = 0.0
         # grid points with |z_g - z| < c (exactly the ones with a nonzero weight)
-        i0 = ceil_index((z - c - gmin) * ih, G)
-        while i0 > 0 and gmin + (i0 - 1) * gh - z > -c:
-            i0 -= 1
-        while i0 < G and gmin + i0 * gh - z <= -c:
-            i0 += 1
+        i0 = first_in_reach(z, c, gmin, gh, ih, G)
         i1 = i0
         while i1 < G and gmin + i1 * gh - z < c:
             i1 += 1
@@ -1325,22 +1332,6 @@ cdef extern from *:
     #endif
     }
 
-    /* bi -= T, bj += T (10 values, the last one padding; bi and bj are different rows) */
-    static inline void cg_pm10(double *__restrict bi, double *__restrict bj, const double *__restrict T)
-    {
-    #if defined(__SSE2__)
-        for (int m = 0; m < 10; m += 2) {
-            const __m128d t = _mm_loadu_pd(T + m);
-            _mm_storeu_pd(bi + m, _mm_sub_pd(_mm_loadu_pd(bi + m), t));
-            _mm_storeu_pd(bj + m, _mm_add_pd(_mm_loadu_pd(bj + m), t));
-        }
-    #else
-        for (int m = 0; m < 10; m++) {
-            bi[m] -= T[m];
-            bj[m] += T[m];
-        }
-    #endif
-    }
     #endif
 
     /* Function multi-versioning: on x86-64 with GCC (>= 11) the particle kernel below is also
@@ -1370,6 +1361,25 @@ cdef extern from *:
     { cg_v2 v; __builtin_memcpy(&v, p, sizeof v); return v; }
     static inline __attribute__((always_inline)) void cg_st2(double *p, cg_v2 v)
     { __builtin_memcpy(p, &v, sizeof v); }
+
+    /* a particle's values: 0 density, 1-3 momentum, 4-9 momentum flux (xx xy xz yy yz zz),
+       10 number, 11 volume */
+    static inline __attribute__((always_inline)) void cg_particle_values(
+        double mk, double v0, double v1, double v2, double r, double *__restrict vals)
+    {
+        vals[0] = mk;
+        vals[1] = mk * v0;
+        vals[2] = mk * v1;
+        vals[3] = mk * v2;
+        vals[4] = vals[1] * v0;
+        vals[5] = vals[1] * v1;
+        vals[6] = vals[1] * v2;
+        vals[7] = vals[2] * v1;
+        vals[8] = vals[2] * v2;
+        vals[9] = vals[3] * v2;
+        vals[10] = 1.0;
+        vals[11] = 4.0 / 3.0 * M_PI * r * r * r;
+    }
 
     /* y[0..n-1] += p x[0..n-1] (any n) */
     static inline __attribute__((always_inline)) void cg_axpyn(double *__restrict y, double p,
@@ -1411,18 +1421,7 @@ cdef extern from *:
             const double z = x[3 * k + dz], mk = mass[k];
             const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
             double vals[20];
-            vals[0] = mk;
-            vals[1] = mk * v0;
-            vals[2] = mk * v1;
-            vals[3] = mk * v2;
-            vals[4] = vals[1] * v0;
-            vals[5] = vals[1] * v1;
-            vals[6] = vals[1] * v2;
-            vals[7] = vals[2] * v1;
-            vals[8] = vals[2] * v2;
-            vals[9] = vals[3] * v2;
-            vals[10] = 1.0;
-            vals[11] = 4.0 / 3.0 * M_PI * r[k] * r[k] * r[k];
+            cg_particle_values(mk, v0, v1, v2, r[k], vals);
             if (fab) {
                 /* the fabric (volume-weighted) and contact count from the pair-sum row */
                 const double *bf = B + (Py_ssize_t)bstride * k + boff;
@@ -1514,21 +1513,9 @@ cdef extern from *:
     {
         const double qq = exp(-2.0 * aa * gh * gh);
         for (int k = 0; k < n; k++) {
-            const double z = x[3 * k + dz], mk = mass[k];
-            const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
+            const double z = x[3 * k + dz];
             double vals[12];
-            vals[0] = mk;
-            vals[1] = mk * v0;
-            vals[2] = mk * v1;
-            vals[3] = mk * v2;
-            vals[4] = vals[1] * v0;
-            vals[5] = vals[1] * v1;
-            vals[6] = vals[1] * v2;
-            vals[7] = vals[2] * v1;
-            vals[8] = vals[2] * v2;
-            vals[9] = vals[3] * v2;
-            vals[10] = 1.0;
-            vals[11] = 4.0 / 3.0 * M_PI * r[k] * r[k] * r[k];
+            cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k], vals);
             double s = (z - c - gmin) * ih;
             int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
             while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
@@ -1564,21 +1551,18 @@ cdef extern from *:
     }
 
     /* The lean pair loop of the polynomial path: for every active pair with |r_z| >= ctol,
-       acc[i] -= f (x) r / r_z and acc[j] += f (x) r / r_z (rows of 10, the last one padding).
-       The pairs are sorted by i: i's share is summed in registers while i repeats (no chain
-       of read-modify-writes through memory). The indices of the pairs with |r_z| < ctol are
-       written to direct[]; returns their number. */
+       acc[i] -= f (x) r / r_z and acc[j] += f (x) r / r_z (rows of 10, the last one padding;
+       pairsum.h). The pairs are sorted by i: i's share is summed in a local row while i repeats.
+       The indices of the pairs with |r_z| < ctol are written to direct[]; returns their
+       number. */
+    #include "pairsum.h"
     static int cg_pair_sums(int P, const int *__restrict pi, const int *__restrict pj,
                             const unsigned char *__restrict pact, const double *__restrict pf,
                             const double *__restrict x, double L0, double L1, double L2, int dz,
                             double ctol, double *__restrict acc, int *__restrict direct)
     {
         int nd = 0, cur = -1;
-    #if defined(__SSE2__)
-        __m128d s0 = _mm_setzero_pd(), s1 = s0, s2 = s0, s3 = s0, s4 = s0;
-    #else
-        double sv[10] = {0};
-    #endif
+        double share[10] = {0};
         for (int k = 0; k < P; k++) {
             if (!pact[k])
                 continue;
@@ -1592,69 +1576,22 @@ cdef extern from *:
                 direct[nd++] = k;
                 continue;
             }
-            const double qz = 1.0 / rz;
-            const double a0 = f[0] * qz, a1 = f[1] * qz, a2 = f[2] * qz;
-    #if defined(__SSE2__)
-            const __m128d t0 = _mm_set_pd(a0 * r1, a0 * r0), t1 = _mm_set_pd(a1 * r0, a0 * r2);
-            const __m128d t2 = _mm_set_pd(a1 * r2, a1 * r1), t3 = _mm_set_pd(a2 * r1, a2 * r0);
-            const __m128d t4 = _mm_set_pd(0.0, a2 * r2);
-            if (i != cur) {
-                if (cur >= 0) {
-                    double *a = acc + 10 * cur;
-                    _mm_storeu_pd(a, _mm_add_pd(_mm_loadu_pd(a), s0));
-                    _mm_storeu_pd(a + 2, _mm_add_pd(_mm_loadu_pd(a + 2), s1));
-                    _mm_storeu_pd(a + 4, _mm_add_pd(_mm_loadu_pd(a + 4), s2));
-                    _mm_storeu_pd(a + 6, _mm_add_pd(_mm_loadu_pd(a + 6), s3));
-                    _mm_storeu_pd(a + 8, _mm_add_pd(_mm_loadu_pd(a + 8), s4));
-                }
-                cur = i;
-                s0 = _mm_setzero_pd(); s1 = s0; s2 = s0; s3 = s0; s4 = s0;
-            }
-            s0 = _mm_sub_pd(s0, t0); s1 = _mm_sub_pd(s1, t1); s2 = _mm_sub_pd(s2, t2);
-            s3 = _mm_sub_pd(s3, t3); s4 = _mm_sub_pd(s4, t4);
-            double *b = acc + 10 * j;
-            _mm_storeu_pd(b, _mm_add_pd(_mm_loadu_pd(b), t0));
-            _mm_storeu_pd(b + 2, _mm_add_pd(_mm_loadu_pd(b + 2), t1));
-            _mm_storeu_pd(b + 4, _mm_add_pd(_mm_loadu_pd(b + 4), t2));
-            _mm_storeu_pd(b + 6, _mm_add_pd(_mm_loadu_pd(b + 6), t3));
-            _mm_storeu_pd(b + 8, _mm_add_pd(_mm_loadu_pd(b + 8), t4));
-    #else
-            const double t[10] = {a0 * r0, a0 * r1, a0 * r2, a1 * r0, a1 * r1, a1 * r2,
-                                  a2 * r0, a2 * r1, a2 * r2, 0.0};
             if (i != cur) {
                 if (cur >= 0)
-                    for (int m = 0; m < 10; m++)
-                        acc[10 * cur + m] += sv[m];
+                    pydpm_psum_flush(acc + 10 * cur, share, 10);
                 cur = i;
-                for (int m = 0; m < 10; m++)
-                    sv[m] = 0.0;
             }
-            for (int m = 0; m < 10; m++) {
-                sv[m] -= t[m];
-                acc[10 * j + m] += t[m];
-            }
-    #endif
+            const double qz = 1.0 / rz;
+            pydpm_psum_add(acc + 10 * j, share, f[0] * qz, f[1] * qz, f[2] * qz, r0, r1, r2);
         }
-        if (cur >= 0) {
-    #if defined(__SSE2__)
-            double *a = acc + 10 * cur;
-            _mm_storeu_pd(a, _mm_add_pd(_mm_loadu_pd(a), s0));
-            _mm_storeu_pd(a + 2, _mm_add_pd(_mm_loadu_pd(a + 2), s1));
-            _mm_storeu_pd(a + 4, _mm_add_pd(_mm_loadu_pd(a + 4), s2));
-            _mm_storeu_pd(a + 6, _mm_add_pd(_mm_loadu_pd(a + 6), s3));
-            _mm_storeu_pd(a + 8, _mm_add_pd(_mm_loadu_pd(a + 8), s4));
-    #else
-            for (int m = 0; m < 10; m++)
-                acc[10 * cur + m] += sv[m];
-    #endif
-        }
+        if (cur >= 0)
+            pydpm_psum_flush(acc + 10 * cur, share, 10);
         return nd;
     }
     """
 cdef extern from * nogil:
     void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
     void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
-    void cg_pm10(double* bi, double* bj, const double* T)
     void cg_gauss_particles(int n, const double* x, const double* v, const double* r,
                             const double* mass, int dz, double gmin, double gh, double ih, int G,
                             double c, double aa, double norm, int nk, double* W, int nw)
@@ -1826,11 +1763,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 # relative error below 1e-11 for tol = 1e-4)
                 u = 0.5 * (za + zb)
                 qz = (za - zb) * (za - zb) / 24.0
-                i0 = ceil_index((u - c - gmin) * ih, G)
-                while i0 > 0 and gmin + (i0 - 1) * gh - u > -c:
-                    i0 -= 1
-                while i0 < G and gmin + i0 * gh - u <= -c:
-                    i0 += 1
+                i0 = first_in_reach(u, c, gmin, gh, ih, G)
                 g = i0
                 while g < G and gmin + g * gh - u < c:
                     t = fabs(gmin + g * gh - u)
@@ -2066,11 +1999,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             if ft == HEAVISIDE:
                 # phi jumps at |u| = c: the exact floating-point classification
                 g = first_at_or_above(z, gmin, gh, ih, G)
-                lo = ceil_index((z - c - gmin) * ih, G)
-                while lo > 0 and gmin + (lo - 1) * gh - z > -c:
-                    lo -= 1
-                while lo < G and gmin + lo * gh - z <= -c:
-                    lo += 1
+                lo = first_in_reach(z, c, gmin, gh, ih, G)
                 hi = ceil_index((z + c - gmin) * ih, G)
                 while hi > 0 and gmin + (hi - 1) * gh - z >= c:
                     hi -= 1
@@ -2108,11 +2037,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 cg_outer_add10(mrow + kb, tp, 6, B)
             continue
         # grid points with |z_g - z| < c (exactly the ones with a nonzero weight)
-        i0 = ceil_index((z - c - gmin) * ih, G)
-        while i0 > 0 and gmin + (i0 - 1) * gh - z > -c:
-            i0 -= 1
-        while i0 < G and gmin + i0 * gh - z <= -c:
-            i0 += 1
+        i0 = first_in_reach(z, c, gmin, gh, ih, G)
         i1 = i0
         while i1 < G and gmin + i1 * gh - z < c:
             i1 += 1

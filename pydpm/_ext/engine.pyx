@@ -2378,48 +2378,9 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
 # window meets no contact edge (the window cases call normal_force as the generic path does).
 cdef extern from *:
     """
-    /* The per-particle pair sums of the CG hooks (engine.pyx psum_pair, cg_hook.pxd): rows of 10
-       doubles (9 values and a zero pad), the running share of the current i in 5 packed pairs. */
-    #if defined(__SSE2__)
-    #include <emmintrin.h>
-    #endif
-    typedef struct { double v[10]; } pydpm_row10;
-    static inline void pydpm_psum_add(double *__restrict bj, double *__restrict si, double a0,
-                                      double a1, double a2, double r0, double r1, double r2)
-    {
-    #if defined(__SSE2__)
-        const __m128d t0 = _mm_mul_pd(_mm_set1_pd(a0), _mm_set_pd(r1, r0));
-        const __m128d t1 = _mm_mul_pd(_mm_set_pd(a1, a0), _mm_set_pd(r0, r2));
-        const __m128d t2 = _mm_mul_pd(_mm_set1_pd(a1), _mm_set_pd(r2, r1));
-        const __m128d t3 = _mm_mul_pd(_mm_set1_pd(a2), _mm_set_pd(r1, r0));
-        const __m128d t4 = _mm_mul_pd(_mm_set_pd(0.0, a2), _mm_set_pd(0.0, r2));
-        _mm_storeu_pd(si, _mm_sub_pd(_mm_loadu_pd(si), t0));
-        _mm_storeu_pd(si + 2, _mm_sub_pd(_mm_loadu_pd(si + 2), t1));
-        _mm_storeu_pd(si + 4, _mm_sub_pd(_mm_loadu_pd(si + 4), t2));
-        _mm_storeu_pd(si + 6, _mm_sub_pd(_mm_loadu_pd(si + 6), t3));
-        _mm_storeu_pd(si + 8, _mm_sub_pd(_mm_loadu_pd(si + 8), t4));
-        _mm_storeu_pd(bj, _mm_add_pd(_mm_loadu_pd(bj), t0));
-        _mm_storeu_pd(bj + 2, _mm_add_pd(_mm_loadu_pd(bj + 2), t1));
-        _mm_storeu_pd(bj + 4, _mm_add_pd(_mm_loadu_pd(bj + 4), t2));
-        _mm_storeu_pd(bj + 6, _mm_add_pd(_mm_loadu_pd(bj + 6), t3));
-        _mm_storeu_pd(bj + 8, _mm_add_pd(_mm_loadu_pd(bj + 8), t4));
-    #else
-        const double t[9] = {a0 * r0, a0 * r1, a0 * r2, a1 * r0, a1 * r1, a1 * r2,
-                             a2 * r0, a2 * r1, a2 * r2};
-        for (int m = 0; m < 9; m++) {
-            si[m] -= t[m];
-            bj[m] += t[m];
-        }
-    #endif
-    }
-    /* row += share; share = 0 (w values) */
-    static inline void pydpm_psum_flush(double *__restrict row, double *__restrict si, int w)
-    {
-        for (int m = 0; m < w; m++) {
-            row[m] += si[m];
-            si[m] = 0.0;
-        }
-    }
+    /* The per-particle pair sums of the CG hooks (psum_pair, cg_hook.pxd); the +- update of the
+       contact sums is pairsum.h's */
+    #include "pairsum.h"
     /* the fabric sums at 10 .. 16 (n (x) n: xx xy xz yy yz zz, and the contact count; 17 a zero
        pad) of both particles: n = r / |r| as the CG's record path forms it */
     static inline void pydpm_psum_fabric(double *__restrict bj, double *__restrict si, double r0,
