@@ -376,7 +376,13 @@ cdef class Engine:
     cdef double[:, ::1] pf, qf
     cdef double[::1] fbuf, tbuf       # threaded fast path: chunks 1.. force/torque buffers
     cdef int[::1] csr_start, csr_k, wcsr_start, wcsr_q
-    cdef bint csr_valid
+    cdef bint csr_valid               # threaded mode: the per-rebuild structures are current
+    cdef bint csr_built               # the per-particle contact lists (generic threaded path)
+    # threaded fast path: the particles the pair chunks 1.. touch (ascending) and, per
+    # particle, a bit per chunk (bit ch - 1: chunk ch scatters into it)
+    cdef int[::1] touch_list
+    cdef unsigned char[::1] touch_mask
+    cdef int ntouch
     cdef public int le_on, le_f, le_g
     cdef public double le_U, le_offset, le_offset_ref
 
@@ -408,6 +414,10 @@ cdef class Engine:
         self.detector_built = False
         self.threads = 0
         self.csr_valid = False
+        self.csr_built = False
+        self.ntouch = 0
+        self.touch_list = np.zeros(1, np.int32)
+        self.touch_mask = np.zeros(1, np.uint8)
         self.le_on = 0
         self.le_f = 0
         self.le_g = 1
@@ -1424,11 +1434,47 @@ cdef class Engine:
         self.csr_valid = False
 
     def _ensure_threads(self):
-        """Per-particle lists of its contacts in a fixed order (threaded mode only): for each
-        particle, its pairs in list order (k as i, or -k-1 as j), then its wall contacts in
-        list order; a counting sort, O(n + P + Q)."""
+        """Threaded mode, once per rebuild: the particles each chunk of the fast path's pair
+        list touches (O(n + P)); the chunk force buffers (all zero between force passes:
+        the gather zeroes what a chunk wrote). The per-particle contact lists of the generic
+        threaded path are built when that path first runs after a rebuild (_build_csr)."""
         if self.threads <= 0 or self.csr_valid:
             return
+        cdef Py_ssize_t n = self.n, P = self.npairs, k, i, ch, k0, k1, nt = 0
+        cdef unsigned char bit
+        if self.touch_mask.shape[0] < n or self.touch_list.shape[0] < n:
+            self.touch_mask = np.zeros(max(n + n // 4, 1), np.uint8)
+            self.touch_list = np.zeros(max(n + n // 4, 1), np.int32)
+        cdef unsigned char[::1] tm = self.touch_mask
+        cdef int[::1] tl = self.touch_list
+        cdef const int* pi = &self.pi[0] if P else NULL
+        cdef const int* pj = &self.pj[0] if P else NULL
+        with nogil:
+            for i in range(n):
+                tm[i] = 0
+            for ch in range(1, FAST_CHUNKS):
+                k0 = (P * ch) // FAST_CHUNKS
+                k1 = (P * (ch + 1)) // FAST_CHUNKS
+                bit = <unsigned char>(1 << (ch - 1))
+                for k in range(k0, k1):
+                    tm[pi[k]] |= bit
+                    tm[pj[k]] |= bit
+            for i in range(n):
+                if tm[i]:
+                    tl[nt] = <int>i
+                    nt += 1
+        self.ntouch = <int>nt
+        if self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
+            # zero: the gather keeps them zero (it zeroes what a chunk scattered)
+            self.fbuf = np.zeros(3 * (n + n // 4) * (FAST_CHUNKS - 1))
+            self.tbuf = np.zeros(3 * (n + n // 4) * (FAST_CHUNKS - 1))
+        self.csr_built = False
+        self.csr_valid = True
+
+    def _build_csr(self):
+        """Per-particle lists of its contacts in a fixed order (generic threaded path): for
+        each particle, its pairs in list order (k as i, or -k-1 as j), then its wall contacts
+        in list order; a counting sort, O(n + P + Q)."""
         cdef int n = self.n, P = self.npairs, Q = self.nq, k, i, q
         cs = np.zeros(n + 1, np.int32)
         ws = np.zeros(n + 1, np.int32)
@@ -1468,10 +1514,7 @@ cdef class Engine:
             self.pf = np.empty((max(P, 1) + P // 4, 9))
         if self.qf.shape[0] < max(Q, 1):
             self.qf = np.empty((max(Q, 1) + Q // 4, 9))
-        if self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
-            self.fbuf = np.empty(3 * (n + n // 4) * (FAST_CHUNKS - 1))
-            self.tbuf = np.empty(3 * (n + n // 4) * (FAST_CHUNKS - 1))
-        self.csr_valid = True
+        self.csr_built = True
 
     def _alloc_records(self):
         if self.prec.shape[0] < max(self.npairs, 1):
@@ -1931,6 +1974,11 @@ cdef class Engine:
         cdef Ctx cc[FAST_CHUNKS]
         cdef int nfc[FAST_CHUNKS]
         cdef int nfar = 0
+        cdef const int* tl = &self.touch_list[0]
+        cdef const unsigned char* tm = &self.touch_mask[0]
+        cdef Py_ssize_t u, nt = self.ntouch
+        cdef unsigned char bits
+        cdef double* pb
         for i in prange(n, nogil=True, schedule="static", num_threads=nth):
             m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
             f[3 * i] = m * gx
@@ -1938,10 +1986,6 @@ cdef class Engine:
             f[3 * i + 2] = m * gz
             for a in range(3):
                 t[3 * i + a] = 0.0
-            for ch in range(FAST_CHUNKS - 1):
-                for a in range(3):
-                    fb[3 * (ch * n + i) + a] = 0.0
-                    tb[3 * (ch * n + i) + a] = 0.0
         for ch in range(FAST_CHUNKS):
             cc[ch] = c[0]
         for ch in prange(FAST_CHUNKS, nogil=True, schedule="static", chunksize=1,
@@ -1953,11 +1997,22 @@ cdef class Engine:
             else:
                 nfc[ch] = pairs_fast(&cc[ch], fb + 3 * (ch - 1) * n, tb + 3 * (ch - 1) * n,
                                      k0, k1)
-        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+        # gather, in chunk order, only where a chunk scattered (touch_mask), zeroing the
+        # buffers behind it (they stay zero for the next pass); adding a chunk's +0.0 to the
+        # others would not change a sum, so this is the sum over all chunks
+        for u in prange(nt, nogil=True, schedule="static", num_threads=nth):
+            i = tl[u]
+            bits = tm[i]
             for ch in range(FAST_CHUNKS - 1):
-                for a in range(3):
-                    f[3 * i + a] += fb[3 * (ch * n + i) + a]
-                    t[3 * i + a] += tb[3 * (ch * n + i) + a]
+                if bits & (1 << ch):
+                    pb = fb + 3 * (ch * n + i)
+                    for a in range(3):
+                        f[3 * i + a] += pb[a]
+                        pb[a] = 0.0
+                    pb = tb + 3 * (ch * n + i)
+                    for a in range(3):
+                        t[3 * i + a] += pb[a]
+                        pb[a] = 0.0
         for ch in range(FAST_CHUNKS):
             nfar += nfc[ch]
             if cc[ch].error and c.error == 0:     # the first error in list order
@@ -1972,12 +2027,12 @@ cdef class Engine:
     cdef void _forces_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
                                double gz, int nth) noexcept nogil:
         cdef int i, k, q, a, e, n = self.n, P = self.npairs, Q = self.nq
-        cdef double* pf = &self.pf[0, 0] if P else NULL
-        cdef double* qf = &self.qf[0, 0] if Q else NULL
-        cdef const int* cs = &self.csr_start[0]
-        cdef const int* ck = &self.csr_k[0] if P else NULL
-        cdef const int* ws = &self.wcsr_start[0]
-        cdef const int* wq = &self.wcsr_q[0] if Q else NULL
+        cdef double* pf
+        cdef double* qf
+        cdef const int* cs
+        cdef const int* ck
+        cdef const int* ws
+        cdef const int* wq
         cdef double m, f0, f1, f2, t0, t1, t2
         cdef int kk, role
         cdef double maxr
@@ -1985,6 +2040,15 @@ cdef class Engine:
             self.fast_passes += 1
             self._forces_fast_threaded(c, f, t, gx, gy, gz, nth)
             return
+        if not self.csr_built:
+            with gil:
+                self._build_csr()
+        pf = &self.pf[0, 0] if P else NULL
+        qf = &self.qf[0, 0] if Q else NULL
+        cs = &self.csr_start[0]
+        ck = &self.csr_k[0] if P else NULL
+        ws = &self.wcsr_start[0]
+        wq = &self.wcsr_q[0] if Q else NULL
         maxr = max_range(c)
         # the serial loop's early-out rule (the same result either way): the cheap far test
         # first only while at least 30 % of the candidates were beyond reach at the last step
