@@ -10,14 +10,20 @@ axis is never cut). Each
 configuration runs in its own process, one after the other in this invocation, so that the
 ratios are measured under the same machine load:
 
-    serial (threads=0), threads=1, threads=2, mpirun -n 1, mpirun -n 2
+    serial (threads=0), 2 serial, threads=1, threads=2, mpirun -n 1, mpirun -n 2
 
-and prints microseconds per particle per step, the speed-up over serial, and for MPI the
+("2 serial": two serial processes at once, counted as half their time: the machine's
+capacity for two copies of the serial work under the current load, i.e. the best speed-up
+any 2-way split could show in that round; on this shared VM it swings between ~1.0x and
+~1.95x) and prints microseconds per particle per step, the speed-up over serial, and for MPI the
 ghosts per rank and the time spent exchanging. Then the communication model (below) is
 checked against the measured two-rank figures and extrapolated to 10^8 particles.
 
     python benchmarks/scaling.py [--scenes s1,s1x10] [--steps N] [--quick] [--no-mpi]
                                  [--rebalance-compare]
+
+--repeat K runs K interleaved rounds over the configurations; each speed-up is printed as
+best-of (fastest round of each) and as the median over rounds of serial round k / round k.
 
 --rebalance-compare adds ``mpirun -n 2`` with the cut fixed at its first position (no dynamic
 re-balancing), to measure what moving the cut buys where the particles drift (S1 settles).
@@ -195,7 +201,11 @@ def _timed(a, sim, n):
     print("RESULT " + json.dumps(res), flush=True)
 
 
-def launch(scene, steps, threads=0, ranks=None, rebalance=None):
+def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False):
+    """One configuration in its own process (under mpirun for ranks); pair=True runs two
+    serial processes at the same time (the machine's capacity for two independent copies
+    of the serial work: 2 x serial time / their time is the best any 2-way split of this
+    work could do under the current load) and returns the slower one."""
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", "--scene", scene,
            "--steps", str(steps), "--threads", str(threads)]
     if rebalance is not None:
@@ -203,6 +213,23 @@ def launch(scene, steps, threads=0, ranks=None, rebalance=None):
     env = dict(os.environ)
     env["OMP_NUM_THREADS"] = str(max(threads, 1))
     env.setdefault("OMP_WAIT_POLICY", "passive")
+    # NumPy's OpenBLAS threads spin after a BLAS call and take CPU from the engine's threads
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    if pair:
+        ps = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True) for _ in range(2)]
+        outs = [p.communicate() for p in ps]
+        res = []
+        for (out, err), p in zip(outs, ps):
+            got = [json.loads(ln[7:]) for ln in out.splitlines() if ln.startswith("RESULT ")]
+            if not got:
+                raise RuntimeError(f"{' '.join(cmd)} failed:\n{out[-2000:]}\n{err[-2000:]}")
+            res.append(got[0])
+        r = max(res, key=lambda x: x["seconds"])
+        # two copies of the serial work in this time: per copy, half of it
+        r = dict(r, seconds=r["seconds"] / 2, cpu_seconds=r["cpu_seconds"] / 2,
+                 us=r["us"] / 2)
+        return r
     if ranks is not None:
         cmd = ["mpirun", "--oversubscribe", "--bind-to", "none", "-n", str(ranks)] + cmd + \
             ["--mpi"]
@@ -253,8 +280,8 @@ def main(argv=None):
         steps = a.steps or (2000 if scene in ("s1", "d1", "le1") else 400)
         if a.quick:
             steps = max(steps // 10, 20)
-        confs = [("serial", dict(threads=0)), ("threads=1", dict(threads=1)),
-                 ("threads=2", dict(threads=2))]
+        confs = [("serial", dict(threads=0)), ("2 serial", dict(pair=True)),
+                 ("threads=1", dict(threads=1)), ("threads=2", dict(threads=2))]
         if have_mpi:
             confs += [("ranks=1", dict(ranks=1)), ("ranks=2", dict(ranks=2))]
             if a.rebalance_compare:
@@ -277,6 +304,10 @@ def main(argv=None):
             r = best[label]
             r["speedup"] = base / r["seconds"]
             r["cpu_speedup"] = base_cpu / r["cpu_seconds"]
+            # the rounds are interleaved: serial round k / this round k, median over rounds
+            r["round_speedups"] = [a / b for a, b in zip(best["serial"]["rounds"],
+                                                          r["rounds"])]
+            r["median_speedup"] = float(np.median(r["round_speedups"]))
             rows.append(r)
             extra = ""
             if "ghosts_per_rank" in r:
@@ -287,7 +318,10 @@ def main(argv=None):
                          f"{r.get('imbalance', 0.0):.0%}")
             rounds = "/".join(f"{x:.2f}" for x in r["rounds"])
             print(f"{scene:6s} N={r['n']:6d} {label:10s} {r['us']:.3f} us/particle/step "
-                  f"({r['seconds']:.2f} s; rounds {rounds})  speed-up {r['speedup']:.2f}  "
+                  f"({r['seconds']:.2f} s; rounds {rounds})  speed-up {r['speedup']:.2f} "
+                  f"(best of each; per round "
+                  f"{'/'.join(f'{x:.2f}' for x in r['round_speedups'])}, median "
+                  f"{r['median_speedup']:.2f})  "
                   f"CPU-time speed-up {r['cpu_speedup']:.2f}{extra}", flush=True)
             if "phases_max" in r:
                 ph = r["phases_max"]

@@ -35,7 +35,12 @@ cdef enum:
 cdef enum:
     # threaded fast path: the pair list is cut into this many fixed chunks, each scattered
     # serially into its own force buffer and summed in chunk order (independent of threads)
-    FAST_CHUNKS = 4
+    # (dynamic schedule: a thread slowed down by another process takes fewer chunks; at most
+    # 9: chunks 1.. have one bit each in the uint8 touch_mask)
+    FAST_CHUNKS = 8
+    # threaded per-particle and per-contact loops: dynamic schedule in blocks of this many
+    # (each index is computed alone, so the result does not depend on the schedule)
+    PCHUNK = 2048
 
 cdef enum:
     ERR_NONE = 0
@@ -1683,7 +1688,8 @@ cdef class Engine:
             for i in range(n):
                 kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd)
         else:
-            for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+            for i in prange(n, nogil=True, schedule="dynamic",
+                    chunksize=PCHUNK, num_threads=nth):
                 kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd)
         self.time += dt
         if self.le_on:
@@ -1704,7 +1710,8 @@ cdef class Engine:
             for i in range(n):
                 kick_one(i, h, fx, im, ii, v, w, f, t)
         else:
-            for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+            for i in prange(n, nogil=True, schedule="dynamic",
+                    chunksize=PCHUNK, num_threads=nth):
                 kick_one(i, h, fx, im, ii, v, w, f, t)
 
     cdef void _move_walls(self) noexcept nogil:
@@ -1779,7 +1786,8 @@ cdef class Engine:
                 if d2 > lim:
                     return True
             return False
-        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+        for i in prange(n, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             dx = x[3 * i] - xr[3 * i]
             dy = x[3 * i + 1] - xr[3 * i + 1]
             dz = x[3 * i + 2] - xr[3 * i + 2]
@@ -1979,7 +1987,8 @@ cdef class Engine:
         cdef Py_ssize_t u, nt = self.ntouch
         cdef unsigned char bits
         cdef double* pb
-        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+        for i in prange(n, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
             f[3 * i] = m * gx
             f[3 * i + 1] = m * gy
@@ -1988,7 +1997,7 @@ cdef class Engine:
                 t[3 * i + a] = 0.0
         for ch in range(FAST_CHUNKS):
             cc[ch] = c[0]
-        for ch in prange(FAST_CHUNKS, nogil=True, schedule="static", chunksize=1,
+        for ch in prange(FAST_CHUNKS, nogil=True, schedule="dynamic", chunksize=1,
                          num_threads=nth):
             k0 = (P * ch) // FAST_CHUNKS
             k1 = (P * (ch + 1)) // FAST_CHUNKS
@@ -2000,7 +2009,8 @@ cdef class Engine:
         # gather, in chunk order, only where a chunk scattered (touch_mask), zeroing the
         # buffers behind it (they stay zero for the next pass); adding a chunk's +0.0 to the
         # others would not change a sum, so this is the sum over all chunks
-        for u in prange(nt, nogil=True, schedule="static", num_threads=nth):
+        for u in prange(nt, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             i = tl[u]
             bits = tm[i]
             for ch in range(FAST_CHUNKS - 1):
@@ -2054,7 +2064,8 @@ cdef class Engine:
         # first only while at least 30 % of the candidates were beyond reach at the last step
         cdef int early = self.far_fraction >= 0.3
         cdef int nfar = 0
-        for k in prange(P, nogil=True, schedule="static", num_threads=nth):
+        for k in prange(P, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             if early and pair_far(c, k, c.pi[k], c.pj[k], maxr):
                 # beyond reach: zero row and history, as pair_one would leave them
                 for a in range(9):
@@ -2067,14 +2078,16 @@ cdef class Engine:
             elif not pair_one(c, k, pf + 9 * k):
                 nfar += 1
         self.far_fraction = nfar / <double> P if P > 0 else 0.0
-        for q in prange(Q, nogil=True, schedule="static", num_threads=nth):
+        for q in prange(Q, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             wall_one(c, q, qf + 9 * q)
         for q in range(Q):
             k = c.qw[q]
             for a in range(3):
                 self.wforce[k, a] -= qf[9 * q + a]
                 self.wtorque[k, a] += qf[9 * q + 6 + a]
-        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+        for i in prange(n, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
             f0 = m * gx
             f1 = m * gy
