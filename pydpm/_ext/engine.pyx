@@ -41,6 +41,9 @@ cdef enum:
     # threaded per-particle and per-contact loops: dynamic schedule in blocks of this many
     # (each index is computed alone, so the result does not depend on the schedule)
     PCHUNK = 2048
+    # threaded fast path: the wall list (grouped by particle, key order) in this many fixed
+    # chunks cut between particles, so that each particle's wall contacts stay in one chunk
+    WCHUNKS = 8
 
 cdef enum:
     ERR_NONE = 0
@@ -388,6 +391,8 @@ cdef class Engine:
     cdef int[::1] touch_list
     cdef unsigned char[::1] touch_mask
     cdef int ntouch
+    cdef int wcut[WCHUNKS + 1]        # threaded fast walls: chunk ch is q in [wcut[ch], ..[ch+1])
+    cdef double[::1] wfbuf            # per-chunk wall force and torque sums (6 nw per chunk)
     cdef public int le_on, le_f, le_g
     cdef public double le_U, le_offset, le_offset_ref
 
@@ -423,6 +428,7 @@ cdef class Engine:
         self.ntouch = 0
         self.touch_list = np.zeros(1, np.int32)
         self.touch_mask = np.zeros(1, np.uint8)
+        self.wfbuf = np.zeros(1)
         self.le_on = 0
         self.le_f = 0
         self.le_g = 1
@@ -1469,6 +1475,20 @@ cdef class Engine:
                     tl[nt] = <int>i
                     nt += 1
         self.ntouch = <int>nt
+        # wall chunks: cut at Q ch / WCHUNKS, moved forward to the next change of particle
+        # (the list is in key order, so each particle's wall contacts are contiguous)
+        cdef Py_ssize_t Q = self.nq, b
+        cdef const int* qp = &self.qp[0] if Q else NULL
+        with nogil:
+            self.wcut[0] = 0
+            for ch in range(1, WCHUNKS):
+                b = max((Q * ch) // WCHUNKS, self.wcut[ch - 1])
+                while 0 < b < Q and qp[b] == qp[b - 1]:
+                    b += 1
+                self.wcut[ch] = <int>b
+            self.wcut[WCHUNKS] = <int>Q
+        if self.wfbuf.shape[0] < 6 * WCHUNKS * max(self.nw, 1):
+            self.wfbuf = np.zeros(6 * WCHUNKS * max(self.nw, 1))
         if self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
             # zero: the gather keeps them zero (it zeroes what a chunk scattered)
             self.fbuf = np.zeros(3 * (n + n // 4) * (FAST_CHUNKS - 1))
@@ -2032,7 +2052,46 @@ cdef class Engine:
                 c.err_value = cc[ch].err_value
         self.far_fraction = nfar / <double> P if P > 0 else 0.0
         if Q > 0:
-            walls_fast(c, f, t, Q, &self.wforce[0, 0], &self.wtorque[0, 0])
+            self._walls_fast_threaded(c, f, t, nth)
+
+    cdef void _walls_fast_threaded(self, Ctx* c, double* f, double* t, int nth) noexcept nogil:
+        """walls_fast on WCHUNKS fixed chunks of the wall list in parallel. A particle's wall
+        contacts are all in one chunk, so f and t get each particle's wall forces in list
+        order (as walls_fast alone); the walls' force and torque sums are kept per chunk and
+        added in chunk order (independent of the thread count). Recorded passes (records are
+        indexed by list position) run walls_fast serially."""
+        cdef Py_ssize_t Q = self.nq, nw = self.nw, ch, k, a, q0
+        cdef Ctx cc[WCHUNKS]
+        cdef double* wb
+        if c.record or nw == 0 or self.wfbuf.shape[0] < 6 * WCHUNKS * nw or \
+                self.wcut[WCHUNKS] != Q:
+            walls_fast(c, f, t, <int>Q, &self.wforce[0, 0], &self.wtorque[0, 0])
+            return
+        wb = &self.wfbuf[0]
+        for k in range(6 * WCHUNKS * nw):
+            wb[k] = 0.0
+        for ch in range(WCHUNKS):
+            q0 = self.wcut[ch]
+            cc[ch] = c[0]
+            cc[ch].qp = c.qp + q0
+            cc[ch].qw = c.qw + q0
+            cc[ch].qs = c.qs + q0
+            cc[ch].qhist = c.qhist + q0 * c.qstride
+        for ch in prange(WCHUNKS, nogil=True, schedule="dynamic", chunksize=1,
+                         num_threads=nth):
+            if self.wcut[ch + 1] > self.wcut[ch]:
+                walls_fast(&cc[ch], f, t, self.wcut[ch + 1] - self.wcut[ch],
+                           wb + 6 * nw * ch, wb + 6 * nw * ch + 3 * nw)
+        for ch in range(WCHUNKS):
+            for k in range(nw):
+                for a in range(3):
+                    self.wforce[k, a] += wb[6 * nw * ch + 3 * k + a]
+                    self.wtorque[k, a] += wb[6 * nw * ch + 3 * nw + 3 * k + a]
+            if cc[ch].error and c.error == 0:     # the first error in list order
+                c.error = cc[ch].error
+                c.err_i = cc[ch].err_i
+                c.err_j = cc[ch].err_j
+                c.err_value = cc[ch].err_value
 
     cdef void _forces_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
                                double gz, int nth) noexcept nogil:
