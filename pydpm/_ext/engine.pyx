@@ -36,7 +36,7 @@ cdef enum:
     # threaded fast path: the pair list is cut into this many fixed chunks, each scattered
     # serially into its own force buffer and summed in chunk order (independent of threads)
     # (dynamic schedule: a thread slowed down by another process takes fewer chunks; at most
-    # 9: chunks 1.. have one bit each in the uint8 touch_mask)
+    # 8: every chunk has one bit in the uint8 touch_mask)
     FAST_CHUNKS = 8
     # threaded per-particle and per-contact loops: dynamic schedule in blocks of this many
     # (each index is computed alone, so the result does not depend on the schedule)
@@ -391,6 +391,7 @@ cdef class Engine:
     cdef int[::1] touch_list
     cdef unsigned char[::1] touch_mask
     cdef int ntouch
+    cdef bint phased                  # no particle is touched by two even or two odd chunks
     cdef int wcut[WCHUNKS + 1]        # threaded fast walls: chunk ch is q in [wcut[ch], ..[ch+1])
     cdef double[::1] wfbuf            # per-chunk wall force and torque sums (6 nw per chunk)
     cdef public int le_on, le_f, le_g
@@ -426,6 +427,7 @@ cdef class Engine:
         self.csr_valid = False
         self.csr_built = False
         self.ntouch = 0
+        self.phased = False
         self.touch_list = np.zeros(1, np.int32)
         self.touch_mask = np.zeros(1, np.uint8)
         self.wfbuf = np.zeros(1)
@@ -1453,6 +1455,8 @@ cdef class Engine:
             return
         cdef Py_ssize_t n = self.n, P = self.npairs, k, i, ch, k0, k1, nt = 0
         cdef unsigned char bit
+        cdef unsigned char ev, od
+        cdef bint phased = True
         if self.touch_mask.shape[0] < n or self.touch_list.shape[0] < n:
             self.touch_mask = np.zeros(max(n + n // 4, 1), np.uint8)
             self.touch_list = np.zeros(max(n + n // 4, 1), np.int32)
@@ -1463,18 +1467,26 @@ cdef class Engine:
         with nogil:
             for i in range(n):
                 tm[i] = 0
-            for ch in range(1, FAST_CHUNKS):
+            for ch in range(FAST_CHUNKS):
                 k0 = (P * ch) // FAST_CHUNKS
                 k1 = (P * (ch + 1)) // FAST_CHUNKS
-                bit = <unsigned char>(1 << (ch - 1))
+                bit = <unsigned char>(1 << ch)
                 for k in range(k0, k1):
                     tm[pi[k]] |= bit
                     tm[pj[k]] |= bit
             for i in range(n):
-                if tm[i]:
+                if tm[i] & 0xFE:
                     tl[nt] = <int>i
                     nt += 1
+                ev = tm[i] & 0x55
+                od = tm[i] & 0xAA
+                if (ev & (ev - 1)) or (od & (od - 1)):
+                    phased = False
         self.ntouch = <int>nt
+        # phased: the even chunks touch disjoint particles, and so do the odd ones (the pair
+        # list runs along the particle order, chunks overlap their neighbours only): the
+        # even chunks then scatter straight into f and t in parallel, then the odd ones
+        self.phased = phased
         # wall chunks: cut at Q ch / WCHUNKS, moved forward to the next change of particle
         # (the list is in key order, so each particle's wall contacts are contiguous)
         cdef Py_ssize_t Q = self.nq, b
@@ -1489,12 +1501,20 @@ cdef class Engine:
             self.wcut[WCHUNKS] = <int>Q
         if self.wfbuf.shape[0] < 6 * WCHUNKS * max(self.nw, 1):
             self.wfbuf = np.zeros(6 * WCHUNKS * max(self.nw, 1))
-        if self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
+        if not phased and self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
             # zero: the gather keeps them zero (it zeroes what a chunk scattered)
             self.fbuf = np.zeros(3 * (n + n // 4) * (FAST_CHUNKS - 1))
             self.tbuf = np.zeros(3 * (n + n // 4) * (FAST_CHUNKS - 1))
         self.csr_built = False
         self.csr_valid = True
+
+    def thread_layout(self):
+        """Threaded mode, after the first force pass of the current lists (diagnostics,
+        tests): {"phased": the fast path's even/odd chunk phases apply (else chunk buffers
+        and a gather), "gathered": particles the gather visits, "wall_cuts": the wall
+        chunks' bounds}."""
+        return {"phased": bool(self.phased), "gathered": int(self.ntouch),
+                "wall_cuts": [int(self.wcut[k]) for k in range(WCHUNKS + 1)]}
 
     def _build_csr(self):
         """Per-particle lists of its contacts in a fixed order (generic threaded path): for
@@ -1990,12 +2010,13 @@ cdef class Engine:
 
     cdef void _forces_fast_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
                                     double gz, int nth) noexcept nogil:
-        """The fast kernels on threads: the pair list is cut into FAST_CHUNKS fixed chunks;
-        each chunk is scattered serially (pairs_fast, in list order) into its own buffers
-        (chunk 0 into f and t after gravity) and the buffers are added per particle in chunk
-        order, so the result does not depend on the number of threads. Wall contacts follow
-        serially (walls_fast)."""
-        cdef Py_ssize_t i, n = self.n, P = self.npairs, Q = self.nq, ch, a, k0, k1
+        """The fast kernels on threads: the pair list is cut into FAST_CHUNKS fixed chunks,
+        each scattered serially (pairs_fast, in list order). Phased (see _ensure_threads):
+        the even chunks scatter into f and t (after gravity) in parallel, then the odd ones.
+        Otherwise chunk 0 scatters into f and t, the others into their own buffers, added
+        per particle in chunk order. Either way the result does not depend on the number of
+        threads. Wall contacts follow (_walls_fast_threaded)."""
+        cdef Py_ssize_t i, n = self.n, P = self.npairs, Q = self.nq, ch, a, k0, k1, ph
         cdef double m
         cdef double* fb = &self.fbuf[0]
         cdef double* tb = &self.tbuf[0]
@@ -2017,15 +2038,25 @@ cdef class Engine:
                 t[3 * i + a] = 0.0
         for ch in range(FAST_CHUNKS):
             cc[ch] = c[0]
-        for ch in prange(FAST_CHUNKS, nogil=True, schedule="dynamic", chunksize=1,
-                         num_threads=nth):
-            k0 = (P * ch) // FAST_CHUNKS
-            k1 = (P * (ch + 1)) // FAST_CHUNKS
-            if ch == 0:
-                nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
-            else:
-                nfc[ch] = pairs_fast(&cc[ch], fb + 3 * (ch - 1) * n, tb + 3 * (ch - 1) * n,
-                                     k0, k1)
+        if self.phased:
+            for ph in range(2):
+                for u in prange((FAST_CHUNKS + 1 - ph) // 2, nogil=True, schedule="dynamic",
+                                chunksize=1, num_threads=nth):
+                    ch = 2 * u + ph
+                    k0 = (P * ch) // FAST_CHUNKS
+                    k1 = (P * (ch + 1)) // FAST_CHUNKS
+                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
+            nt = 0                              # nothing to gather
+        else:
+            for ch in prange(FAST_CHUNKS, nogil=True, schedule="dynamic", chunksize=1,
+                             num_threads=nth):
+                k0 = (P * ch) // FAST_CHUNKS
+                k1 = (P * (ch + 1)) // FAST_CHUNKS
+                if ch == 0:
+                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
+                else:
+                    nfc[ch] = pairs_fast(&cc[ch], fb + 3 * (ch - 1) * n,
+                                         tb + 3 * (ch - 1) * n, k0, k1)
         # gather, in chunk order, only where a chunk scattered (touch_mask), zeroing the
         # buffers behind it (they stay zero for the next pass); adding a chunk's +0.0 to the
         # others would not change a sum, so this is the sum over all chunks
@@ -2034,7 +2065,7 @@ cdef class Engine:
             i = tl[u]
             bits = tm[i]
             for ch in range(FAST_CHUNKS - 1):
-                if bits & (1 << ch):
+                if bits & (2 << ch):
                     pb = fb + 3 * (ch * n + i)
                     for a in range(3):
                         f[3 * i + a] += pb[a]
@@ -2105,7 +2136,8 @@ cdef class Engine:
         cdef double m, f0, f1, f2, t0, t1, t2
         cdef int kk, role
         cdef double maxr
-        if self.fast_path and fast_ok(c, True) and self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1):
+        if self.fast_path and fast_ok(c, True) and (
+                self.phased or self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1)):
             self.fast_passes += 1
             self._forces_fast_threaded(c, f, t, gx, gy, gz, nth)
             return
