@@ -1487,6 +1487,8 @@ cdef class Engine:
         # list runs along the particle order, chunks overlap their neighbours only): the
         # even chunks then scatter straight into f and t in parallel, then the odd ones
         self.phased = phased
+        if phased:
+            self.ntouch = 0                     # nothing to gather
         # wall chunks: cut at Q ch / WCHUNKS, moved forward to the next change of particle
         # (the list is in key order, so each particle's wall contacts are contiguous)
         cdef Py_ssize_t Q = self.nq, b
