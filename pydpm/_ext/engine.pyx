@@ -392,6 +392,11 @@ cdef class Engine:
     cdef unsigned char[::1] touch_mask
     cdef int ntouch
     cdef bint phased                  # no particle is touched by two even or two odd chunks
+    # threaded _kick_drift counts the particles beyond the rebuild limit in the same pass;
+    # _moved_too_far takes the count when its limit is the same (else it counts again)
+    cdef int far_pre
+    cdef double far_pre_lim
+    cdef bint far_pre_valid
     cdef int wcut[WCHUNKS + 1]        # threaded fast walls: chunk ch is q in [wcut[ch], ..[ch+1])
     cdef double[::1] wfbuf            # per-chunk wall force and torque sums (6 nw per chunk)
     cdef public int le_on, le_f, le_g
@@ -428,6 +433,7 @@ cdef class Engine:
         self.csr_built = False
         self.ntouch = 0
         self.phased = False
+        self.far_pre_valid = False
         self.touch_list = np.zeros(1, np.int32)
         self.touch_mask = np.zeros(1, np.uint8)
         self.wfbuf = np.zeros(1)
@@ -1726,13 +1732,29 @@ cdef class Engine:
         cdef const double* ii = &self.ii[0] if n else NULL
         cdef const unsigned char* fx = &self.fixed[0] if n else NULL
         cdef int pred = self.predict
+        cdef const double* xr = &self.xref[0, 0] if n else NULL
+        cdef double le, half, lim, dx, dy, dz
+        cdef int far = 0
+        self.far_pre_valid = False
         if nth <= 0:
             for i in range(n):
                 kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd)
         else:
+            # the limit _moved_too_far will use (with the offset after this step's advance)
+            le = fabs(self.le_offset + self.le_U * dt - self.le_offset_ref) if self.le_on \
+                else 0.0
+            half = 0.5 * (self.skin - le)
+            lim = half * half
             for i in prange(n, nogil=True, schedule="dynamic",
                     chunksize=PCHUNK, num_threads=nth):
                 kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd)
+                dx = x[3 * i] - xr[3 * i]
+                dy = x[3 * i + 1] - xr[3 * i + 1]
+                dz = x[3 * i + 2] - xr[3 * i + 2]
+                far += (dx * dx + dy * dy + dz * dz) > lim
+            self.far_pre = far
+            self.far_pre_lim = lim
+            self.far_pre_valid = True
         self.time += dt
         if self.le_on:
             self.le_offset += self.le_U * dt
@@ -1828,6 +1850,9 @@ cdef class Engine:
                 if d2 > lim:
                     return True
             return False
+        if self.far_pre_valid and self.far_pre_lim == lim:
+            self.far_pre_valid = False
+            return self.far_pre > 0
         for i in prange(n, nogil=True, schedule="dynamic",
                 chunksize=PCHUNK, num_threads=nth):
             dx = x[3 * i] - xr[3 * i]
