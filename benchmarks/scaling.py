@@ -352,7 +352,8 @@ def main(argv=None):
             ph, pc, st = r["phases_max"], r["phases_cpu_max"], r["steps"]
             cc = ser["cpu_seconds"] / (ser["steps"] * ser["n"])
             wait = sum(ph.get(k, 0.0) for k in ("refresh_sync", "block_start", "block_end",
-                                                 "x_migrate_comm", "x_ghost_comm"))
+                                                 "x_allgather", "x_migrate_comm",
+                                                 "x_ghost_comm"))
             work = sum(pc.get(k, 0.0) for k in ("half_step", "finish_step", "x_rebuild",
                                                  "x_classify_pack", "x_place",
                                                  "x_ghost_select", "x_history"))

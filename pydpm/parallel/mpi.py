@@ -500,10 +500,22 @@ class Parallel:
         decides, so that every rank takes the same path."""
         t0 = _time.perf_counter()
         try:
-            st = np.array([self.sim.particles.n, 1 if (self.dirty or not self._fast_ok)
-                           else 0], np.int64)
-            allst = np.empty((self.size, 2), np.int64)
+            K = self.size
+            full = self.dirty or not self._fast_ok
+            # the incremental exchange's first pass (owners, emigrants, their packed rows)
+            # runs before the decision, so that the sizes of its messages ride on the same
+            # all-gather (no count exchange, and no migration round when nothing migrates);
+            # it only wraps coordinates, which the full exchange does again
+            pre = None if full else self._fast_classify()
+            st = np.zeros(2 + K, np.int64)
+            st[0] = self.sim.particles.n
+            st[1] = 1 if full else 0
+            if pre is not None:
+                st[2:] = [len(x) for x in pre["segs"]]
+            allst = np.empty((K, 2 + K), np.int64)
+            ta = _time.perf_counter()
             self.comm.Allgather(st, allst)
+            self._tick("x_allgather", ta)
             self.counts = allst[:, 0].copy()
             if allst[:, 1].any():
                 self._exchange()
@@ -520,7 +532,8 @@ class Parallel:
                 self._imbalance_floor = _imbalance(c)
                 self._tick("exchange_rebalance", t0)
             else:
-                self._exchange_fast()
+                # bytes every rank sends to every other: row = sender
+                self._exchange_fast(pre, allst[:, 2:])
         finally:
             self.exchange_seconds += _time.perf_counter() - t0
         self._fast_ok = True
@@ -604,13 +617,17 @@ class Parallel:
             out.append(a.view(np.uint8).reshape(a.shape[0], -1))
         return out
 
-    def _alltoallv_bytes(self, segs, counts_row):
-        """Send segs[r] (uint8 arrays) to every rank r; returns the received segments."""
+    def _alltoallv_bytes(self, segs, rc=None):
+        """Send segs[r] (uint8 arrays) to every rank r; returns the received segments. rc:
+        the byte counts this rank receives from every rank, when known (else exchanged)."""
         MPI = self.MPI
         K = self.size
         sc = np.array([len(x) for x in segs], np.int64)
-        rc = np.empty(K, np.int64)
-        self.comm.Alltoall(sc, rc)
+        if rc is None:
+            rc = np.empty(K, np.int64)
+            self.comm.Alltoall(sc, rc)
+        else:
+            rc = np.ascontiguousarray(rc, np.int64)
         send = np.concatenate(segs) if K else np.zeros(0, np.uint8)
         recv = np.empty(int(rc.sum()), np.uint8)
         sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
@@ -641,26 +658,21 @@ class Parallel:
                 out.append(r)
         return np.asarray(out, np.int32)
 
-    def _exchange_fast(self):
-        """Incremental exchange (positions changed only): emigrants (found by a compiled pass)
-        go to their new owners with the history of their pairs and wall contacts, immigrants
-        fill the emigrants' rows, ghosts are re-selected among the particles near the cell's
-        faces, and the old pair list, renumbered, carries history by the engine's index
-        merge. Particle rows travel as packed bytes, one message per rank and round."""
+    def _fast_classify(self):
+        """First pass of the incremental exchange (before the all-gather that decides the
+        exchange): wrap (Lees-Edwards first), owners, emigrants (sorted by destination), the
+        history rows of their pairs and wall contacts, and one message per rank: [header |
+        particle rows | pair rows | wall rows], empty when there is nothing for that rank."""
         from .._ext import exchange as X
         t0 = _time.perf_counter()
         sim = self.sim
         p, e = sim.particles, sim.engine
-        D = self.decomp
         K, me = self.size, self.rank
-        forces_valid = e.forces_valid
         n_old, g_old = p.n, self.nghost
         N_old = n_old + g_old
         b = p.buffers
         hs = max(e.hsize, 0)
         g = self._geom
-        # 1. wrap (Lees-Edwards first), owners, emigrants (sorted by destination), their
-        # history rows
         self._le_wrap()
         owner = np.empty(n_old, np.int64)
         X.classify(b["position"], n_old, g["lo"], g["hi"], g["per"], g["cutv"], g["coff"],
@@ -680,12 +692,13 @@ class Parallel:
         F = np.empty((len(by_dest), RB), np.uint8)
         X.pack_rows(views, by_dest, F)
         old_ids = np.concatenate([b["id"][emig], b["id"][n_old:N_old]])
-        t0 = self._tick("x_classify_pack", t0)
-        # 2. one message per rank: [particle rows | pair rows | wall rows] with a header
-        HB = (1 + hs) * 8
         segs = []
         e0 = p0 = q0 = 0
+        empty = np.zeros(0, np.uint8)
         for r in range(K):
+            if ecnt[r] == 0 and pcnt[r] == 0 and qcnt[r] == 0:
+                segs.append(empty)
+                continue
             hdr = np.array([ecnt[r], pcnt[r], qcnt[r]], np.int64).view(np.uint8)
             segs.append(np.concatenate([
                 hdr, F[e0:e0 + ecnt[r]].reshape(-1),
@@ -694,9 +707,40 @@ class Parallel:
             e0 += ecnt[r]
             p0 += pcnt[r]
             q0 += qcnt[r]
-        recv = self._alltoallv_bytes(segs, None)
+        self._tick("x_classify_pack", t0)
+        return dict(n_old=n_old, g_old=g_old, N_old=N_old, hs=hs, emig=emig, dest=dest,
+                    lists=(pi, pj, pk, ph, qp, qk, qh, perm), RB=RB, old_ids=old_ids,
+                    segs=segs)
+
+    def _exchange_fast(self, pre, sizes):
+        """Incremental exchange (positions changed only): emigrants (found by a compiled pass)
+        go to their new owners with the history of their pairs and wall contacts, immigrants
+        fill the emigrants' rows, ghosts are re-selected among the particles near the cell's
+        faces, and the old pair list, renumbered, carries history by the engine's index
+        merge. Particle rows travel as packed bytes, one message per rank and round."""
+        from .._ext import exchange as X
+        t0 = _time.perf_counter()
+        sim = self.sim
+        p, e = sim.particles, sim.engine
+        D = self.decomp
+        K, me = self.size, self.rank
+        forces_valid = e.forces_valid
+        n_old, N_old, hs = pre["n_old"], pre["N_old"], pre["hs"]
+        emig, dest, old_ids, RB = pre["emig"], pre["dest"], pre["old_ids"], pre["RB"]
+        pi, pj, pk, ph, qp, qk, qh, perm = pre["lists"]
+        b = p.buffers
+        g = self._geom
+        # 2. the migration round (skipped when no rank sends anything; sizes known from the
+        # all-gather)
+        HB = (1 + hs) * 8
+        if np.any(sizes):
+            recv = self._alltoallv_bytes(pre["segs"], sizes[:, me])
+        else:
+            recv = [np.zeros(0, np.uint8)] * K
         rF, rP, rQ = [], [], []
         for seg in recv:
+            if not len(seg):
+                continue
             ne_, np_, nq_ = (int(v) for v in np.frombuffer(seg[:24].tobytes(), np.int64))
             c = 24
             rF.append(seg[c:c + ne_ * RB].reshape(ne_, RB))
@@ -705,8 +749,8 @@ class Parallel:
             c += np_ * HB
             rQ.append(seg[c:c + nq_ * HB].view(np.float64).reshape(nq_, 1 + hs))
         rF = np.ascontiguousarray(np.concatenate(rF)) if rF else np.zeros((0, RB), np.uint8)
-        rP = np.ascontiguousarray(np.concatenate(rP))
-        rQ = np.ascontiguousarray(np.concatenate(rQ))
+        rP = np.ascontiguousarray(np.concatenate(rP)) if rP else np.zeros((0, 1 + hs))
+        rQ = np.ascontiguousarray(np.concatenate(rQ)) if rQ else np.zeros((0, 1 + hs))
         m = len(rF)
         t0 = self._tick("x_migrate_comm", t0)
         # 3. immigrants into the emigrants' rows (then after the last row); fill the rest
