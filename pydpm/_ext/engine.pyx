@@ -34,7 +34,9 @@ cdef enum:
 
 cdef enum:
     # threaded fast path: the pair list is cut into this many fixed chunks, each scattered
-    # serially into its own force buffer and summed in chunk order (independent of threads)
+    # serially in list order: even chunks, then odd ones, straight into F and T when no
+    # particle is in two chunks of one parity, else into own buffers summed in chunk order
+    # (independent of the thread count either way)
     # (dynamic schedule: a thread slowed down by another process takes fewer chunks; at most
     # 8: every chunk has one bit in the uint8 touch_mask)
     FAST_CHUNKS = 8
