@@ -1509,6 +1509,20 @@ cdef class Engine:
                     b += 1
                 self.wcut[ch] = <int>b
             self.wcut[WCHUNKS] = <int>Q
+        # check that no particle has wall contacts in two chunks (then two threads would add
+        # into its force): else the walls run serially (wcut[WCHUNKS] = -1)
+        last = np.full(max(n, 1), -1, np.int32)
+        cdef int[::1] vl = last
+        cdef bint split = False
+        with nogil:
+            for ch in range(WCHUNKS):
+                for k in range(self.wcut[ch], self.wcut[ch + 1]):
+                    i = qp[k]
+                    if vl[i] >= 0 and vl[i] != ch:
+                        split = True
+                    vl[i] = <int>ch
+            if split:
+                self.wcut[WCHUNKS] = -1
         if self.wfbuf.shape[0] < 6 * WCHUNKS * max(self.nw, 1):
             self.wfbuf = np.zeros(6 * WCHUNKS * max(self.nw, 1))
         if not phased and self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
