@@ -388,8 +388,8 @@ cdef class Engine:
     cdef int[::1] csr_start, csr_k, wcsr_start, wcsr_q
     cdef bint csr_valid               # threaded mode: the per-rebuild structures are current
     cdef bint csr_built               # the per-particle contact lists (generic threaded path)
-    # threaded fast path: the particles the pair chunks 1.. touch (ascending) and, per
-    # particle, a bit per chunk (bit ch - 1: chunk ch scatters into it)
+    # threaded fast path: per particle a bit per pair chunk (bit ch: chunk ch scatters into
+    # it) and, when not phased, the particles chunks 1.. touch (ascending: the gather)
     cdef int[::1] touch_list
     cdef unsigned char[::1] touch_mask
     cdef int ntouch
