@@ -36,8 +36,18 @@ cdef enum:
 
 cdef enum:
     # threaded fast path: the pair list is cut into this many fixed chunks, each scattered
-    # serially into its own force buffer and summed in chunk order (independent of threads)
-    FAST_CHUNKS = 4
+    # serially in list order: even chunks, then odd ones, straight into F and T when no
+    # particle is in two chunks of one parity, else into own buffers summed in chunk order
+    # (independent of the thread count either way)
+    # (dynamic schedule: a thread slowed down by another process takes fewer chunks; at most
+    # 8: every chunk has one bit in the uint8 touch_mask)
+    FAST_CHUNKS = 8
+    # threaded per-particle and per-contact loops: dynamic schedule in blocks of this many
+    # (each index is computed alone, so the result does not depend on the schedule)
+    PCHUNK = 2048
+    # threaded fast path: the wall list (grouped by particle, key order) in this many fixed
+    # chunks cut between particles, so that each particle's wall contacts stay in one chunk
+    WCHUNKS = 8
 
 cdef enum:
     ERR_NONE = 0
@@ -390,7 +400,21 @@ cdef class Engine:
     cdef double[:, ::1] pf, qf
     cdef double[::1] fbuf, tbuf       # threaded fast path: chunks 1.. force/torque buffers
     cdef int[::1] csr_start, csr_k, wcsr_start, wcsr_q
-    cdef bint csr_valid
+    cdef bint csr_valid               # threaded mode: the per-rebuild structures are current
+    cdef bint csr_built               # the per-particle contact lists (generic threaded path)
+    # threaded fast path: per particle a bit per pair chunk (bit ch: chunk ch scatters into
+    # it) and, when not phased, the particles chunks 1.. touch (ascending: the gather)
+    cdef int[::1] touch_list
+    cdef unsigned char[::1] touch_mask
+    cdef int ntouch
+    cdef bint phased                  # no particle is touched by two even or two odd chunks
+    # threaded _kick_drift counts the particles beyond the rebuild limit in the same pass;
+    # _moved_too_far takes the count when its limit is the same (else it counts again)
+    cdef int far_pre
+    cdef double far_pre_lim
+    cdef bint far_pre_valid
+    cdef int wcut[WCHUNKS + 1]        # threaded fast walls: chunk ch is q in [wcut[ch], ..[ch+1])
+    cdef double[::1] wfbuf            # per-chunk wall force and torque sums (6 nw per chunk)
     cdef public int le_on, le_f, le_g
     cdef public double le_U, le_offset, le_offset_ref
 
@@ -422,6 +446,13 @@ cdef class Engine:
         self.detector_built = False
         self.threads = 0
         self.csr_valid = False
+        self.csr_built = False
+        self.ntouch = 0
+        self.phased = False
+        self.far_pre_valid = False
+        self.touch_list = np.zeros(1, np.int32)
+        self.touch_mask = np.zeros(1, np.uint8)
+        self.wfbuf = np.zeros(1)
         self.le_on = 0
         self.le_f = 0
         self.le_g = 1
@@ -1445,11 +1476,95 @@ cdef class Engine:
         self.csr_valid = False
 
     def _ensure_threads(self):
-        """Per-particle lists of its contacts in a fixed order (threaded mode only): for each
-        particle, its pairs in list order (k as i, or -k-1 as j), then its wall contacts in
-        list order; a counting sort, O(n + P + Q)."""
+        """Threaded mode, once per rebuild: the particles each chunk of the fast path's pair
+        list touches (O(n + P)); the chunk force buffers (all zero between force passes:
+        the gather zeroes what a chunk wrote). The per-particle contact lists of the generic
+        threaded path are built when that path first runs after a rebuild (_build_csr)."""
         if self.threads <= 0 or self.csr_valid:
             return
+        cdef Py_ssize_t n = self.n, P = self.npairs, k, i, ch, k0, k1, nt = 0
+        cdef unsigned char bit
+        cdef unsigned char ev, od
+        cdef bint phased = True
+        if self.touch_mask.shape[0] < n or self.touch_list.shape[0] < n:
+            self.touch_mask = np.zeros(max(n + n // 4, 1), np.uint8)
+            self.touch_list = np.zeros(max(n + n // 4, 1), np.int32)
+        cdef unsigned char[::1] tm = self.touch_mask
+        cdef int[::1] tl = self.touch_list
+        cdef const int* pi = &self.pi[0] if P else NULL
+        cdef const int* pj = &self.pj[0] if P else NULL
+        with nogil:
+            for i in range(n):
+                tm[i] = 0
+            for ch in range(FAST_CHUNKS):
+                k0 = (P * ch) // FAST_CHUNKS
+                k1 = (P * (ch + 1)) // FAST_CHUNKS
+                bit = <unsigned char>(1 << ch)
+                for k in range(k0, k1):
+                    tm[pi[k]] |= bit
+                    tm[pj[k]] |= bit
+            for i in range(n):
+                if tm[i] & 0xFE:
+                    tl[nt] = <int>i
+                    nt += 1
+                ev = tm[i] & 0x55
+                od = tm[i] & 0xAA
+                if (ev & (ev - 1)) or (od & (od - 1)):
+                    phased = False
+        self.ntouch = <int>nt
+        # phased: the even chunks touch disjoint particles, and so do the odd ones (the pair
+        # list runs along the particle order, chunks overlap their neighbours only): the
+        # even chunks then scatter straight into f and t in parallel, then the odd ones
+        self.phased = phased
+        if phased:
+            self.ntouch = 0                     # nothing to gather
+        # wall chunks: cut at Q ch / WCHUNKS, moved forward to the next change of particle
+        # (the list is in key order, so each particle's wall contacts are contiguous)
+        cdef Py_ssize_t Q = self.nq, b
+        cdef const int* qp = &self.qp[0] if Q else NULL
+        with nogil:
+            self.wcut[0] = 0
+            for ch in range(1, WCHUNKS):
+                b = max((Q * ch) // WCHUNKS, self.wcut[ch - 1])
+                while 0 < b < Q and qp[b] == qp[b - 1]:
+                    b += 1
+                self.wcut[ch] = <int>b
+            self.wcut[WCHUNKS] = <int>Q
+        # check that no particle has wall contacts in two chunks (then two threads would add
+        # into its force): else the walls run serially (wcut[WCHUNKS] = -1)
+        last = np.full(max(n, 1), -1, np.int32)
+        cdef int[::1] vl = last
+        cdef bint split = False
+        with nogil:
+            for ch in range(WCHUNKS):
+                for k in range(self.wcut[ch], self.wcut[ch + 1]):
+                    i = qp[k]
+                    if vl[i] >= 0 and vl[i] != ch:
+                        split = True
+                    vl[i] = <int>ch
+            if split:
+                self.wcut[WCHUNKS] = -1
+        if self.wfbuf.shape[0] < 6 * WCHUNKS * max(self.nw, 1):
+            self.wfbuf = np.zeros(6 * WCHUNKS * max(self.nw, 1))
+        if not phased and self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
+            # zero: the gather keeps them zero (it zeroes what a chunk scattered)
+            self.fbuf = np.zeros(3 * (n + n // 4) * (FAST_CHUNKS - 1))
+            self.tbuf = np.zeros(3 * (n + n // 4) * (FAST_CHUNKS - 1))
+        self.csr_built = False
+        self.csr_valid = True
+
+    def thread_layout(self):
+        """Threaded mode, after the first force pass of the current lists (diagnostics,
+        tests): {"phased": the fast path's even/odd chunk phases apply (else chunk buffers
+        and a gather), "gathered": particles the gather visits, "wall_cuts": the wall
+        chunks' bounds}."""
+        return {"phased": bool(self.phased), "gathered": int(self.ntouch),
+                "wall_cuts": [int(self.wcut[k]) for k in range(WCHUNKS + 1)]}
+
+    def _build_csr(self):
+        """Per-particle lists of its contacts in a fixed order (generic threaded path): for
+        each particle, its pairs in list order (k as i, or -k-1 as j), then its wall contacts
+        in list order; a counting sort, O(n + P + Q)."""
         cdef int n = self.n, P = self.npairs, Q = self.nq, k, i, q
         cs = np.zeros(n + 1, np.int32)
         ws = np.zeros(n + 1, np.int32)
@@ -1489,10 +1604,7 @@ cdef class Engine:
             self.pf = np.empty((max(P, 1) + P // 4, 9))
         if self.qf.shape[0] < max(Q, 1):
             self.qf = np.empty((max(Q, 1) + Q // 4, 9))
-        if self.fbuf.shape[0] < 3 * n * (FAST_CHUNKS - 1):
-            self.fbuf = np.empty(3 * (n + n // 4) * (FAST_CHUNKS - 1))
-            self.tbuf = np.empty(3 * (n + n // 4) * (FAST_CHUNKS - 1))
-        self.csr_valid = True
+        self.csr_built = True
 
     def _alloc_records(self):
         if self.prec.shape[0] < max(self.npairs, 1):
@@ -1707,12 +1819,29 @@ cdef class Engine:
         cdef const double* ii = &self.ii[0] if n else NULL
         cdef const unsigned char* fx = &self.fixed[0] if n else NULL
         cdef int pred = self.predict
+        cdef const double* xr = &self.xref[0, 0] if n else NULL
+        cdef double le, half, lim, dx, dy, dz
+        cdef int far = 0
+        self.far_pre_valid = False
         if nth <= 0:
             for i in range(n):
                 kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd)
         else:
-            for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+            # the limit _moved_too_far will use (with the offset after this step's advance)
+            le = fabs(self.le_offset + self.le_U * dt - self.le_offset_ref) if self.le_on \
+                else 0.0
+            half = 0.5 * (self.skin - le)
+            lim = half * half
+            for i in prange(n, nogil=True, schedule="dynamic",
+                    chunksize=PCHUNK, num_threads=nth):
                 kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd)
+                dx = x[3 * i] - xr[3 * i]
+                dy = x[3 * i + 1] - xr[3 * i + 1]
+                dz = x[3 * i + 2] - xr[3 * i + 2]
+                far += (dx * dx + dy * dy + dz * dz) > lim
+            self.far_pre = far
+            self.far_pre_lim = lim
+            self.far_pre_valid = True
         self.time += dt
         if self.le_on:
             self.le_offset += self.le_U * dt
@@ -1732,7 +1861,8 @@ cdef class Engine:
             for i in range(n):
                 kick_one(i, h, fx, im, ii, v, w, f, t)
         else:
-            for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+            for i in prange(n, nogil=True, schedule="dynamic",
+                    chunksize=PCHUNK, num_threads=nth):
                 kick_one(i, h, fx, im, ii, v, w, f, t)
 
     cdef void _move_walls(self) noexcept nogil:
@@ -1807,7 +1937,11 @@ cdef class Engine:
                 if d2 > lim:
                     return True
             return False
-        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+        if self.far_pre_valid and self.far_pre_lim == lim:
+            self.far_pre_valid = False
+            return self.far_pre > 0
+        for i in prange(n, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             dx = x[3 * i] - xr[3 * i]
             dy = x[3 * i + 1] - xr[3 * i + 1]
             dz = x[3 * i + 2] - xr[3 * i + 2]
@@ -2013,45 +2147,70 @@ cdef class Engine:
 
     cdef void _forces_fast_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
                                     double gz, int nth) noexcept nogil:
-        """The fast kernels on threads: the pair list is cut into FAST_CHUNKS fixed chunks;
-        each chunk is scattered serially (pairs_fast, in list order) into its own buffers
-        (chunk 0 into f and t after gravity) and the buffers are added per particle in chunk
-        order, so the result does not depend on the number of threads. Wall contacts follow
-        serially (walls_fast)."""
-        cdef Py_ssize_t i, n = self.n, P = self.npairs, Q = self.nq, ch, a, k0, k1
+        """The fast kernels on threads: the pair list is cut into FAST_CHUNKS fixed chunks,
+        each scattered serially (pairs_fast, in list order). Phased (see _ensure_threads):
+        the even chunks scatter into f and t (after gravity) in parallel, then the odd ones.
+        Otherwise chunk 0 scatters into f and t, the others into their own buffers, added
+        per particle in chunk order. Either way the result does not depend on the number of
+        threads. Wall contacts follow (_walls_fast_threaded)."""
+        cdef Py_ssize_t i, n = self.n, P = self.npairs, Q = self.nq, ch, a, k0, k1, ph
         cdef double m
         cdef double* fb = &self.fbuf[0]
         cdef double* tb = &self.tbuf[0]
         cdef Ctx cc[FAST_CHUNKS]
         cdef int nfc[FAST_CHUNKS]
         cdef int nfar = 0
-        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+        cdef const int* tl = &self.touch_list[0]
+        cdef const unsigned char* tm = &self.touch_mask[0]
+        cdef Py_ssize_t u, nt = self.ntouch
+        cdef unsigned char bits
+        cdef double* pb
+        for i in prange(n, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
             f[3 * i] = m * gx
             f[3 * i + 1] = m * gy
             f[3 * i + 2] = m * gz
             for a in range(3):
                 t[3 * i + a] = 0.0
-            for ch in range(FAST_CHUNKS - 1):
-                for a in range(3):
-                    fb[3 * (ch * n + i) + a] = 0.0
-                    tb[3 * (ch * n + i) + a] = 0.0
         for ch in range(FAST_CHUNKS):
             cc[ch] = c[0]
-        for ch in prange(FAST_CHUNKS, nogil=True, schedule="static", chunksize=1,
-                         num_threads=nth):
-            k0 = (P * ch) // FAST_CHUNKS
-            k1 = (P * (ch + 1)) // FAST_CHUNKS
-            if ch == 0:
-                nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
-            else:
-                nfc[ch] = pairs_fast(&cc[ch], fb + 3 * (ch - 1) * n, tb + 3 * (ch - 1) * n,
-                                     k0, k1)
-        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+        if self.phased:
+            for ph in range(2):
+                for u in prange((FAST_CHUNKS + 1 - ph) // 2, nogil=True, schedule="dynamic",
+                                chunksize=1, num_threads=nth):
+                    ch = 2 * u + ph
+                    k0 = (P * ch) // FAST_CHUNKS
+                    k1 = (P * (ch + 1)) // FAST_CHUNKS
+                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
+            nt = 0                              # nothing to gather
+        else:
+            for ch in prange(FAST_CHUNKS, nogil=True, schedule="dynamic", chunksize=1,
+                             num_threads=nth):
+                k0 = (P * ch) // FAST_CHUNKS
+                k1 = (P * (ch + 1)) // FAST_CHUNKS
+                if ch == 0:
+                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
+                else:
+                    nfc[ch] = pairs_fast(&cc[ch], fb + 3 * (ch - 1) * n,
+                                         tb + 3 * (ch - 1) * n, k0, k1)
+        # gather, in chunk order, only where a chunk scattered (touch_mask), zeroing the
+        # buffers behind it (they stay zero for the next pass); adding a chunk's +0.0 to the
+        # others would not change a sum, so this is the sum over all chunks
+        for u in prange(nt, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
+            i = tl[u]
+            bits = tm[i]
             for ch in range(FAST_CHUNKS - 1):
-                for a in range(3):
-                    f[3 * i + a] += fb[3 * (ch * n + i) + a]
-                    t[3 * i + a] += tb[3 * (ch * n + i) + a]
+                if bits & (2 << ch):
+                    pb = fb + 3 * (ch * n + i)
+                    for a in range(3):
+                        f[3 * i + a] += pb[a]
+                        pb[a] = 0.0
+                    pb = tb + 3 * (ch * n + i)
+                    for a in range(3):
+                        t[3 * i + a] += pb[a]
+                        pb[a] = 0.0
         for ch in range(FAST_CHUNKS):
             nfar += nfc[ch]
             if cc[ch].error and c.error == 0:     # the first error in list order
@@ -2061,30 +2220,80 @@ cdef class Engine:
                 c.err_value = cc[ch].err_value
         self.far_fraction = nfar / <double> P if P > 0 else 0.0
         if Q > 0:
-            walls_fast(c, f, t, Q, &self.wforce[0, 0], &self.wtorque[0, 0])
+            self._walls_fast_threaded(c, f, t, nth)
+
+    cdef void _walls_fast_threaded(self, Ctx* c, double* f, double* t, int nth) noexcept nogil:
+        """walls_fast on WCHUNKS fixed chunks of the wall list in parallel. A particle's wall
+        contacts are all in one chunk, so f and t get each particle's wall forces in list
+        order (as walls_fast alone); the walls' force and torque sums are kept per chunk and
+        added in chunk order (independent of the thread count). Recorded passes (records are
+        indexed by list position) run walls_fast serially."""
+        cdef Py_ssize_t Q = self.nq, nw = self.nw, ch, k, a, q0
+        cdef Ctx cc[WCHUNKS]
+        cdef double* wb
+        if c.record or nw == 0 or self.wfbuf.shape[0] < 6 * WCHUNKS * nw or \
+                self.wcut[WCHUNKS] != Q:
+            walls_fast(c, f, t, <int>Q, &self.wforce[0, 0], &self.wtorque[0, 0])
+            return
+        wb = &self.wfbuf[0]
+        for k in range(6 * WCHUNKS * nw):
+            wb[k] = 0.0
+        for ch in range(WCHUNKS):
+            q0 = self.wcut[ch]
+            cc[ch] = c[0]
+            cc[ch].qp = c.qp + q0
+            cc[ch].qw = c.qw + q0
+            cc[ch].qs = c.qs + q0
+            cc[ch].qhist = c.qhist + q0 * c.qstride
+        for ch in prange(WCHUNKS, nogil=True, schedule="dynamic", chunksize=1,
+                         num_threads=nth):
+            if self.wcut[ch + 1] > self.wcut[ch]:
+                walls_fast(&cc[ch], f, t, self.wcut[ch + 1] - self.wcut[ch],
+                           wb + 6 * nw * ch, wb + 6 * nw * ch + 3 * nw)
+        for ch in range(WCHUNKS):
+            for k in range(nw):
+                for a in range(3):
+                    self.wforce[k, a] += wb[6 * nw * ch + 3 * k + a]
+                    self.wtorque[k, a] += wb[6 * nw * ch + 3 * nw + 3 * k + a]
+            if cc[ch].error and c.error == 0:     # the first error in list order
+                c.error = cc[ch].error
+                c.err_i = cc[ch].err_i
+                c.err_j = cc[ch].err_j
+                c.err_value = cc[ch].err_value
 
     cdef void _forces_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
                                double gz, int nth) noexcept nogil:
         cdef int i, k, q, a, e, n = self.n, P = self.npairs, Q = self.nq
-        cdef double* pf = &self.pf[0, 0] if P else NULL
-        cdef double* qf = &self.qf[0, 0] if Q else NULL
-        cdef const int* cs = &self.csr_start[0]
-        cdef const int* ck = &self.csr_k[0] if P else NULL
-        cdef const int* ws = &self.wcsr_start[0]
-        cdef const int* wq = &self.wcsr_q[0] if Q else NULL
+        cdef double* pf
+        cdef double* qf
+        cdef const int* cs
+        cdef const int* ck
+        cdef const int* ws
+        cdef const int* wq
         cdef double m, f0, f1, f2, t0, t1, t2
         cdef int kk, role
         cdef double maxr
-        if self.fast_path and fast_ok(c, True) and self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1):
+        if self.fast_path and fast_ok(c, True) and (
+                self.phased or self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1)):
             self.fast_passes += 1
             self._forces_fast_threaded(c, f, t, gx, gy, gz, nth)
             return
+        if not self.csr_built:
+            with gil:
+                self._build_csr()
+        pf = &self.pf[0, 0] if P else NULL
+        qf = &self.qf[0, 0] if Q else NULL
+        cs = &self.csr_start[0]
+        ck = &self.csr_k[0] if P else NULL
+        ws = &self.wcsr_start[0]
+        wq = &self.wcsr_q[0] if Q else NULL
         maxr = max_range(c)
         # the serial loop's early-out rule (the same result either way): the cheap far test
         # first only while at least 30 % of the candidates were beyond reach at the last step
         cdef int early = self.far_fraction >= 0.3
         cdef int nfar = 0
-        for k in prange(P, nogil=True, schedule="static", num_threads=nth):
+        for k in prange(P, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             if early and pair_far(c, k, c.pi[k], c.pj[k], maxr):
                 # beyond reach: zero row and history, as pair_one would leave them
                 for a in range(9):
@@ -2097,14 +2306,16 @@ cdef class Engine:
             elif not pair_one(c, k, pf + 9 * k):
                 nfar += 1
         self.far_fraction = nfar / <double> P if P > 0 else 0.0
-        for q in prange(Q, nogil=True, schedule="static", num_threads=nth):
+        for q in prange(Q, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             wall_one(c, q, qf + 9 * q)
         for q in range(Q):
             k = c.qw[q]
             for a in range(3):
                 self.wforce[k, a] -= qf[9 * q + a]
                 self.wtorque[k, a] += qf[9 * q + 6 + a]
-        for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+        for i in prange(n, nogil=True, schedule="dynamic",
+                chunksize=PCHUNK, num_threads=nth):
             m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
             f0 = m * gx
             f1 = m * gy
