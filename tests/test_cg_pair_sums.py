@@ -169,3 +169,17 @@ def test_runtime_cg_started_on_a_colliding_state_does_not_change_it(fields):
     assert np.array_equal(a.particles.position, b.particles.position)
     assert np.array_equal(a.particles.velocity, b.particles.velocity)
     assert np.array_equal(a.particles.angular_velocity, b.particles.angular_velocity)
+
+
+def test_two_accumulators_that_could_read_the_sums_agree():
+    # the first one reads (and clears) the engine's pair sums, the second gets records
+    sim = falling()
+    grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+    a = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
+    b = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
+    sim.writers[:] = [a, b]
+    p0 = sim.engine.psum_passes
+    sim.run(steps=8, progress=False)
+    assert sim.engine.psum_passes - p0 == a.count == b.count == 9
+    compare(a.average, b.average.data, 1e-12)
+    assert np.abs(a.average.contact_stress).max() > 0

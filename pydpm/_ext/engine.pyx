@@ -1716,7 +1716,8 @@ cdef class Engine:
         psum = None
         for h, ob in enumerate(hooks):
             # per-particle pair sums for the first hook that asks (``pair_sums`` = (axis,
-            # tolerance)); a hook asking for other ones gets light records
+            # tolerance[, fabric])): it reads and clears them; every other hook that needs
+            # contacts gets light records
             ps = getattr(ob, "pair_sums", None) if ob.needs_contacts else None
             self.hook_sums[h] = 0
             if ps is not None:
@@ -1724,7 +1725,7 @@ cdef class Engine:
                 if not 0 <= ps[0] <= 2 or not ps[1] >= 0.0:
                     raise ValueError(f"pair_sums must be (axis 0..2, tolerance >= 0[, fabric]), "
                                      f"got {ps}")
-                if psum is None or psum == ps:
+                if psum is None:
                     psum = ps
                     self.hook_sums[h] = 1
         if psum is not None:
