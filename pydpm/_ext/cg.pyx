@@ -1981,7 +1981,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 vals[AC_Z] = ai[A_Z]
         if sums:
             if psi:
-                ai = <double*>vw.psum + 10 * k
+                ai = <double*>vw.psum + vw.pw * k
                 for m in range(9):
                     B[m] = ai[m]
         elif psi or fab:
