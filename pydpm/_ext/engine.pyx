@@ -2664,6 +2664,20 @@ cdef inline void psum_pair(Ctx* c, double* sb, Py_ssize_t* scur, Py_ssize_t i, P
     pydpm_psum_add(c.psum + pw * j, sb, f0 * qz, f1 * qz, f2 * qz, r0, r1, r2)
 
 
+cdef inline void fast_records(Ctx* c, bint lit, bint sums, double* sb, Py_ssize_t* scur,
+                              Py_ssize_t k, Py_ssize_t i, Py_ssize_t j, double q0, double q1,
+                              double q2, double d0, double d1, double d2) noexcept nogil:
+    # what the fast pair loop records of an interacting candidate k (force q on i, branch d):
+    # the light record (lit) and the per-particle pair sums (sums), cg_hook.pxd
+    if lit:
+        c.pact[k] = 1
+        c.pfl[3 * k] = q0
+        c.pfl[3 * k + 1] = q1
+        c.pfl[3 * k + 2] = q2
+    if sums:
+        psum_pair(c, sb, scur, i, j, q0, q1, q2, d0, d1, d2)
+
+
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
     # threaded: the chunked fast path of _forces_threaded (it needs no per-contact rows)
     cdef int a
@@ -2794,7 +2808,6 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     cdef double sb[18]
     cdef Py_ssize_t scur = -1
     cdef unsigned char* pact = c.pact
-    cdef double* pfl = c.pfl
     # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
     # wrap-around semantics (-fwrapv), which costs a sign extension per access
     cdef Py_ssize_t k, i, j
@@ -2878,12 +2891,9 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             for a in range(3):
                 fi[a] += fn * nrm[a]
                 fj[a] -= fn * nrm[a]
-            if lit:
-                pact[k] = 1
-                for a in range(3):
-                    pfl[3 * k + a] = fn * nrm[a]
-            if sums:
-                psum_pair(c, sb, &scur, i, j, fn * nrm[0], fn * nrm[1], fn * nrm[2], d0, d1, d2)
+            if lit or sums:
+                fast_records(c, lit, sums, sb, &scur, k, i, j, fn * nrm[0], fn * nrm[1],
+                             fn * nrm[2], d0, d1, d2)
             continue
         dist = sqrt(dist2)
         delta = rsum - dist
@@ -2964,13 +2974,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[0] -= q0
             fj[1] -= q1
             fj[2] -= q2
-            if lit:
-                pact[k] = 1
-                pfl[3 * k] = q0
-                pfl[3 * k + 1] = q1
-                pfl[3 * k + 2] = q2
-            if sums:
-                psum_pair(c, sb, &scur, i, j, q0, q1, q2, d0, d1, d2)
+            if lit or sums:
+                fast_records(c, lit, sums, sb, &scur, k, i, j, q0, q1, q2, d0, d1, d2)
             continue
         if pred:
             # laws.pxd normal_force, linear law, a contact whose window meets no edge
@@ -3035,13 +3040,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[0] -= q0
             fj[1] -= q1
             fj[2] -= q2
-        if lit:
-            pact[k] = 1
-            pfl[3 * k] = q0
-            pfl[3 * k + 1] = q1
-            pfl[3 * k + 2] = q2
-        if sums:
-            psum_pair(c, sb, &scur, i, j, q0, q1, q2, d0, d1, d2)
+        if lit or sums:
+            fast_records(c, lit, sums, sb, &scur, k, i, j, q0, q1, q2, d0, d1, d2)
     if sums and scur >= 0:
         pydpm_psum_flush(c.psum + c.pw * scur, sb, c.pw)
     return nfar
