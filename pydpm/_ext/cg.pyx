@@ -1592,6 +1592,8 @@ cdef extern from *:
 cdef extern from * nogil:
     void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
     void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
+    void pydpm_outer_fr(double* T, double f0, double f1, double f2, double r0, double r1,
+                        double r2)
     void cg_gauss_particles(int n, const double* x, const double* v, const double* r,
                             const double* mass, int dz, double gmin, double gh, double ih, int G,
                             double c, double aa, double norm, int nk, double* W, int nw)
@@ -1845,15 +1847,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                     cj[m] = ci[m]
             if cst and fabs(rz) < ctol:
                 # nearly perpendicular to the grid axis: the line integral scattered directly
-                T[0] = f0 * r0
-                T[1] = f0 * r1
-                T[2] = f0 * r2
-                T[3] = f1 * r0
-                T[4] = f1 * r1
-                T[5] = f1 * r2
-                T[6] = f2 * r0
-                T[7] = f2 * r1
-                T[8] = f2 * r2
+                outer_fr(pf, r0, r1, r2, T)
                 za = xi[dz]
                 zb = za - rz
                 line_item(1, &za, &zb, T, AC_CS, 0, ft, c, w, norm, s.pc, &s.gmin, &s.gh,
@@ -2160,15 +2154,7 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
 cdef inline void outer_fr(const double* f, double r0, double r1, double r2,
                           double* T) noexcept nogil:
     """T = f (x) r (row-major 3x3): the contact-stress tensor of force f over branch r."""
-    T[0] = f[0] * r0
-    T[1] = f[0] * r1
-    T[2] = f[0] * r2
-    T[3] = f[1] * r0
-    T[4] = f[1] * r1
-    T[5] = f[1] * r2
-    T[6] = f[2] * r0
-    T[7] = f[2] * r1
-    T[8] = f[2] * r2
+    pydpm_outer_fr(T, f[0], f[1], f[2], r0, r1, r2)
 
 
 cdef class Accumulator:

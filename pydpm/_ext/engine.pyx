@@ -2627,6 +2627,8 @@ cdef extern from *:
                         double r1, double r2) noexcept nogil
     void pydpm_psum_flush(double* row, double* si, int w) noexcept nogil
     void pydpm_psum_fabric(double* bj, double* si, double r0, double r1, double r2) noexcept nogil
+    void pydpm_outer_fr(double* T, double f0, double f1, double f2, double r0, double r1,
+                        double r2) noexcept nogil
 
 
 cdef inline void psum_pair(Ctx* c, double* sb, Py_ssize_t* scur, Py_ssize_t i, Py_ssize_t j,
@@ -2650,15 +2652,7 @@ cdef inline void psum_pair(Ctx* c, double* sb, Py_ssize_t* scur, Py_ssize_t i, P
         c.nd += 1
         b[0] = c.x[3 * i + dz]
         b[1] = b[0] - rz
-        b[2] = f0 * r0
-        b[3] = f0 * r1
-        b[4] = f0 * r2
-        b[5] = f1 * r0
-        b[6] = f1 * r1
-        b[7] = f1 * r2
-        b[8] = f2 * r0
-        b[9] = f2 * r1
-        b[10] = f2 * r2
+        pydpm_outer_fr(b + 2, f0, f1, f2, r0, r1, r2)
         return
     qz = 1.0 / rz
     pydpm_psum_add(c.psum + pw * j, sb, f0 * qz, f1 * qz, f2 * qz, r0, r1, r2)

@@ -39,6 +39,15 @@ static inline void pydpm_psum_add(double *__restrict bj, double *__restrict si, 
 #endif
 }
 
+/* T = f (x) r (row-major 3x3, T[3 a + b] = f_a r_b): a contact's stress tensor */
+static inline void pydpm_outer_fr(double *__restrict T, double f0, double f1, double f2,
+                                  double r0, double r1, double r2)
+{
+    T[0] = f0 * r0; T[1] = f0 * r1; T[2] = f0 * r2;
+    T[3] = f1 * r0; T[4] = f1 * r1; T[5] = f1 * r2;
+    T[6] = f2 * r0; T[7] = f2 * r1; T[8] = f2 * r2;
+}
+
 /* row[0 .. w-1] += share; share = 0 */
 static inline void pydpm_psum_flush(double *__restrict row, double *__restrict si, int w)
 {
