@@ -1416,28 +1416,45 @@ cdef extern from *:
            (interleaved for nk = 10 with contact sums: ks = bs = 20, kb = 10, 6 powers of both) */
         const int inter = nk == 10 && ks == 20 && bs == 20 && kb == 10 && B != NULL &&
                           bstride == 10 && boff == 0 && !fab;
+        /* bucket keys from one floor per particle: with t = (z - gmin) / gh = gi + fr and
+           c / gh = ci + cf, the first grid point at or above is gi + 1, the first within reach
+           below gi + 1 - ci - (fr < cf), the first out of reach above gi + 1 + ci + (fr + cf >=
+           1), each clamped to 0 .. G (Lucy and linear are continuous at the piece boundaries:
+           a point within rounding of one may be put on either side) */
         const double cih = c * ih;
+        const int ci = (int)cih;
+        const double cf = cih - ci, tb = G + ci + 4.0;
+        const int A1A1 = A1 * A1, kc = ci * A1 + ci;
+        if (ci + 2 > A1)
+            return 2;
         for (int k = 0; k < n; k++) {
             const double z = x[3 * k + dz], mk = mass[k];
             const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
-            double vals[20];
-            cg_particle_values(mk, v0, v1, v2, r[k], vals);
-            if (fab) {
-                /* the fabric (volume-weighted) and contact count from the pair-sum row */
-                const double *bf = B + (Py_ssize_t)bstride * k + boff;
-                for (int m = 0; m < 6; m++)
-                    vals[12 + m] = vals[11] * bf[10 + m];
-                vals[18] = bf[16];
+            double t = (z - gmin) * ih;
+            int g, key;
+            if (t >= ci + 2.0 && t < G - ci - 3.0) {
+                /* reach within the grid: no clamping */
+                const int gi = (int)t;
+                const double fr = t - gi;
+                g = gi + 1;
+                key = g * A1A1 + kc + (fr < cf) * A1 + (fr + cf >= 1.0);
+            } else {
+                if (t != t)
+                    return 2;
+                /* far outside the grid every index is clamped anyway */
+                t = t < -tb ? -tb : (t > tb ? tb : t);
+                const double ft = floor(t);
+                const double fr = t - ft;
+                const int g1 = (int)ft + 1;
+                g = g1 < 0 ? 0 : (g1 > G ? G : g1);
+                int lo = g1 - ci - (fr < cf);
+                int hi = g1 + ci + (fr + cf >= 1.0);
+                lo = lo < 0 ? 0 : (lo > G ? G : lo);
+                hi = hi < 0 ? 0 : (hi > G ? G : hi);
+                if ((unsigned)(g - lo) >= (unsigned)A1 || (unsigned)(hi - g) >= (unsigned)A1)
+                    return 2;
+                key = (g * A1 + (g - lo)) * A1 + (hi - g);
             }
-            const double t = (z - gmin) * ih;
-            const int g = t <= 0.0 ? 0 : (t >= G ? G : (int)t + 1);
-            double u = t - cih;
-            const int lo = u < 0.0 ? 0 : (u >= G ? G : (int)u + 1);
-            u = t + cih;
-            const int hi = u <= 0.0 ? 0 : (u >= G ? G : (int)u + 1);
-            if (g - lo >= A1 || hi - g >= A1 || g < lo || hi < g)
-                return 2;
-            const int key = (g * A1 + (g - lo)) * A1 + (hi - g);
             used[key] = 1;
             double *__restrict row = M + (Py_ssize_t)key * mw;
             const double tt = z - (gmin + g * gh);
@@ -1452,7 +1469,7 @@ cdef extern from *:
                 /* one 20-wide value vector (10 values, 9 contact sums and the rows' zero pad) in
                    5 registers times 6 powers (the kinetic values' 6th power is never read) */
                 double *__restrict b = B + (Py_ssize_t)bstride * k + boff;
-                const double p0 = vals[1], p1 = vals[2], p2 = vals[3];
+                const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
                 const cg_v4 V0 = {mk, p0, p1, p2};
                 const cg_v4 V1 = {p0 * v0, p0 * v1, p0 * v2, p1 * v1};
                 const cg_v4 V2 = {p1 * v2, p2 * v2, b[0], b[1]};
@@ -1476,6 +1493,15 @@ cdef extern from *:
                     cg_st4(y + 16, cg_ld4(y + 16) + P * V4);
                 }
                 continue;
+            }
+            double vals[20];
+            cg_particle_values(mk, v0, v1, v2, r[k], vals);
+            if (fab) {
+                /* the fabric (volume-weighted) and contact count from the pair-sum row */
+                const double *bf = B + (Py_ssize_t)bstride * k + boff;
+                for (int m = 0; m < 6; m++)
+                    vals[12 + m] = vals[11] * bf[10 + m];
+                vals[18] = bf[16];
             }
             if (nk == 10 && ks == 10) {
                 for (int q = 0; q < 5; q++)

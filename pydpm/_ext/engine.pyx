@@ -2092,6 +2092,8 @@ cdef class Engine:
             if fast:
                 self.fast_passes += 1
                 nfar = pairs_fast(&c, f, t, 0, P)
+                if c.psum != NULL:
+                    psum_force_column(&c, n, f, gx, gy, gz)
             elif early:
                 for k in range(P):
                     i = cpi[k]
@@ -2595,7 +2597,7 @@ cdef extern from *:
     #include "pairsum.h"
     /* the fabric sums at 10 .. 16 (n (x) n: xx xy xz yy yz zz, and the contact count; 17 a zero
        pad) of both particles: n = r / |r| as the CG's record path forms it */
-    static inline void pydpm_psum_fabric(double *__restrict bj, double *__restrict si, double r0,
+    static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict bj, double r0,
                                          double r1, double r2)
     {
         double inv = r0 * r0 + r1 * r1 + r2 * r2;
@@ -2605,10 +2607,10 @@ cdef extern from *:
         const __m128d t1 = _mm_set_pd(r1 * r1 * inv, r0 * r2 * inv);
         const __m128d t2 = _mm_set_pd(r2 * r2 * inv, r1 * r2 * inv);
         const __m128d t3 = _mm_set_pd(0.0, 1.0);
-        _mm_storeu_pd(si + 10, _mm_add_pd(_mm_loadu_pd(si + 10), t0));
-        _mm_storeu_pd(si + 12, _mm_add_pd(_mm_loadu_pd(si + 12), t1));
-        _mm_storeu_pd(si + 14, _mm_add_pd(_mm_loadu_pd(si + 14), t2));
-        _mm_storeu_pd(si + 16, _mm_add_pd(_mm_loadu_pd(si + 16), t3));
+        _mm_storeu_pd(bi + 10, _mm_add_pd(_mm_loadu_pd(bi + 10), t0));
+        _mm_storeu_pd(bi + 12, _mm_add_pd(_mm_loadu_pd(bi + 12), t1));
+        _mm_storeu_pd(bi + 14, _mm_add_pd(_mm_loadu_pd(bi + 14), t2));
+        _mm_storeu_pd(bi + 16, _mm_add_pd(_mm_loadu_pd(bi + 16), t3));
         _mm_storeu_pd(bj + 10, _mm_add_pd(_mm_loadu_pd(bj + 10), t0));
         _mm_storeu_pd(bj + 12, _mm_add_pd(_mm_loadu_pd(bj + 12), t1));
         _mm_storeu_pd(bj + 14, _mm_add_pd(_mm_loadu_pd(bj + 14), t2));
@@ -2617,59 +2619,72 @@ cdef extern from *:
         const double t[7] = {r0 * r0 * inv, r0 * r1 * inv, r0 * r2 * inv, r1 * r1 * inv,
                              r1 * r2 * inv, r2 * r2 * inv, 1.0};
         for (int m = 0; m < 7; m++) {
-            si[10 + m] += t[m];
+            bi[10 + m] += t[m];
             bj[10 + m] += t[m];
         }
     #endif
     }
     """
-    void pydpm_psum_add(double* bj, double* si, double a0, double a1, double a2, double r0,
-                        double r1, double r2) noexcept nogil
-    void pydpm_psum_flush(double* row, double* si, int w) noexcept nogil
-    void pydpm_psum_fabric(double* bj, double* si, double r0, double r1, double r2) noexcept nogil
+    int pydpm_psum_pair6(double* bi, double* bj, int dz, double tol, double f0, double f1,
+                         double f2, double r0, double r1, double r2) noexcept nogil
+    void pydpm_psum_fabric(double* bi, double* bj, double r0, double r1, double r2) noexcept nogil
     void pydpm_outer_fr(double* T, double f0, double f1, double f2, double r0, double r1,
                         double r2) noexcept nogil
 
 
-cdef inline void psum_pair(Ctx* c, double* sb, Py_ssize_t* scur, Py_ssize_t i, Py_ssize_t j,
-                           double f0, double f1, double f2, double r0, double r1,
+cdef inline void psum_pair(Ctx* c, double* psum, int pw, int dz, double tol, Py_ssize_t i,
+                           Py_ssize_t j, double f0, double f1, double f2, double r0, double r1,
                            double r2) noexcept nogil:
     # the per-particle pair sums of cg_hook.pxd (CG_REC_PSUM): force f on i, branch r = x_i - x_j;
-    # rows of pw (10: the contact sums and a zero pad; 18: also the fabric sums). i's share is
-    # summed in sb (pw) while i repeats (the list is grouped by i), j's added to its row
-    cdef int dz = c.psum_dz, pw = c.pw
-    cdef double rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
-    cdef double qz
+    # rows of pw (10: the contact sums and a zero pad; 18: also the fabric sums) of psum, i's
+    # and j's updated in place (i's row stays in L1 while i repeats: the list is grouped by i).
+    # The columns T[3 a + dz] (= -+ f_a, exact for every pair) are filled by psum_force_column
+    # after the loop, so a pair costs six products (pairsum.h pydpm_psum_pair6). psum, pw, dz
+    # and tol are the caller's locals (c's fields would be re-read after every store).
+    cdef int a
     cdef double* b
-    if i != scur[0]:
-        if scur[0] >= 0:
-            pydpm_psum_flush(c.psum + pw * scur[0], sb, pw)
-        scur[0] = i
     if pw == 18:
-        pydpm_psum_fabric(c.psum + pw * j, sb, r0, r1, r2)
-    if fabs(rz) < c.psum_tol:
+        pydpm_psum_fabric(psum + pw * i, psum + pw * j, r0, r1, r2)
+    if pydpm_psum_pair6(psum + pw * i, psum + pw * j, dz, tol, f0, f1, f2, r0, r1, r2):
+        # |r_dz| < tol: listed for direct scatter, without column dz (in the rows)
         b = c.pdir + 11 * c.nd
         c.nd += 1
         b[0] = c.x[3 * i + dz]
-        b[1] = b[0] - rz
+        b[1] = b[0] - (r0 if dz == 0 else (r1 if dz == 1 else r2))
         pydpm_outer_fr(b + 2, f0, f1, f2, r0, r1, r2)
-        return
-    qz = 1.0 / rz
-    pydpm_psum_add(c.psum + pw * j, sb, f0 * qz, f1 * qz, f2 * qz, r0, r1, r2)
+        for a in range(3):
+            b[2 + 3 * a + dz] = 0.0
 
 
-cdef inline void fast_records(Ctx* c, bint lit, bint sums, double* sb, Py_ssize_t* scur,
+cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f, double gx,
+                                   double gy, double gz) noexcept nogil:
+    # after the fast pair loop: the pair sums' columns T[3 a + dz] of every particle are
+    # -(the pair force on it)_a, the sum of -+ f_a over its pairs (f (x) r / r_dz has f in
+    # column dz), read from the forces, which hold m g + the pair forces (no wall yet)
+    cdef int dz = c.psum_dz, pw = c.pw
+    cdef Py_ssize_t k
+    cdef double m
+    cdef double* b
+    for k in range(n):
+        m = 1.0 / c.im[k] if c.im[k] > 0.0 else 0.0
+        b = c.psum + pw * k + dz
+        b[0] = m * gx - f[3 * k]
+        b[3] = m * gy - f[3 * k + 1]
+        b[6] = m * gz - f[3 * k + 2]
+
+
+cdef inline void fast_records(Ctx* c, bint lit, double* psum, int pw, int dz, double tol,
                               Py_ssize_t k, Py_ssize_t i, Py_ssize_t j, double q0, double q1,
                               double q2, double d0, double d1, double d2) noexcept nogil:
     # what the fast pair loop records of an interacting candidate k (force q on i, branch d):
-    # the light record (lit) and the per-particle pair sums (sums), cg_hook.pxd
+    # the light record (lit) and the per-particle pair sums (psum != NULL), cg_hook.pxd
     if lit:
         c.pact[k] = 1
         c.pfl[3 * k] = q0
         c.pfl[3 * k + 1] = q1
         c.pfl[3 * k + 2] = q2
-    if sums:
-        psum_pair(c, sb, scur, i, j, q0, q1, q2, d0, d1, d2)
+    if psum != NULL:
+        psum_pair(c, psum, pw, dz, tol, i, j, q0, q1, q2, d0, d1, d2)
 
 
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
@@ -2799,8 +2814,9 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     # or the per-particle pair sums (cg_hook.pxd CG_REC_PSUM)
     cdef bint lit = c.pfl != NULL
     cdef bint sums = c.psum != NULL
-    cdef double sb[18]
-    cdef Py_ssize_t scur = -1
+    cdef double* psum = c.psum
+    cdef int pw = c.pw, dz = c.psum_dz
+    cdef double tol = c.psum_tol
     cdef unsigned char* pact = c.pact
     # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
     # wrap-around semantics (-fwrapv), which costs a sign extension per access
@@ -2827,8 +2843,6 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     cdef double nrm[3]
     cdef double d[3]
     cdef double* hist
-    for a in range(18):
-        sb[a] = 0.0
     for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
@@ -2886,7 +2900,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
                 fi[a] += fn * nrm[a]
                 fj[a] -= fn * nrm[a]
             if lit or sums:
-                fast_records(c, lit, sums, sb, &scur, k, i, j, fn * nrm[0], fn * nrm[1],
+                fast_records(c, lit, psum, pw, dz, tol, k, i, j, fn * nrm[0], fn * nrm[1],
                              fn * nrm[2], d0, d1, d2)
             continue
         dist = sqrt(dist2)
@@ -2969,7 +2983,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[1] -= q1
             fj[2] -= q2
             if lit or sums:
-                fast_records(c, lit, sums, sb, &scur, k, i, j, q0, q1, q2, d0, d1, d2)
+                fast_records(c, lit, psum, pw, dz, tol, k, i, j, q0, q1, q2, d0, d1, d2)
             continue
         if pred:
             # laws.pxd normal_force, linear law, a contact whose window meets no edge
@@ -3035,9 +3049,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[1] -= q1
             fj[2] -= q2
         if lit or sums:
-            fast_records(c, lit, sums, sb, &scur, k, i, j, q0, q1, q2, d0, d1, d2)
-    if sums and scur >= 0:
-        pydpm_psum_flush(c.psum + c.pw * scur, sb, c.pw)
+            fast_records(c, lit, psum, pw, dz, tol, k, i, j, q0, q1, q2, d0, d1, d2)
     return nfar
 
 

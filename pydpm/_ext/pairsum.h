@@ -1,10 +1,13 @@
-/* The +- update of per-particle contact sums shared by the engine's fast pair loop
-   (engine.pyx psum_pair, the CG hooks' pair sums) and the CG accumulator's own pair loop
-   (cg.pyx cg_pair_sums, from light records): with a = f / r_z, T = a (x) r (9 values,
-   T[3 i + j] = a_i r_j, and a zero pad), si -= T and bj += T on rows of 10 doubles. SSE2
+/* The +- updates of per-particle contact sums: the engine's fast pair loop (engine.pyx
+   psum_pair, the CG hooks' pair sums: pydpm_psum_pair6) and the CG accumulator's own pair loop
+   (cg.pyx cg_pair_sums, from light records: pydpm_psum_add). pydpm_psum_add: with a = f / r_z,
+   T = a (x) r (9 values, T[3 i + j] = a_i r_j, and a zero pad), si -= T and bj += T on rows of
+   10 doubles. SSE2
    (baseline on x86-64) packs two doubles per operation; other targets use plain loops. */
 #ifndef PYDPM_PAIRSUM_H
 #define PYDPM_PAIRSUM_H
+
+#include <math.h>
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -37,6 +40,68 @@ static inline void pydpm_psum_add(double *__restrict bj, double *__restrict si, 
         bj[m] += t[m];
     }
 #endif
+}
+
+/* The engine's pair sums (engine.pyx psum_pair, cg_hook.pxd CG_REC_PSUM), straight into both
+   rows bi, bj (in the order of T): with u = r / r_dz, bi -= f (x) u and bj += f (x) u on the six
+   columns T[3 a + b], b != dz. Column dz (f_a itself: -+ the pair force) is not touched; the
+   engine fills it from the pair forces after the loop. Returns 1 without touching the rows if
+   |r_dz| < tol (the caller scatters that pair directly). For dz = 2 (and 0) the two columns of
+   each a are adjacent: one SSE2 pair each; dz is a constant in each inlined copy. */
+static inline __attribute__((always_inline)) int pydpm_psum_pair6_dz(
+    double *__restrict bi, double *__restrict bj, const int dz, double tol, double f0,
+    double f1, double f2, double r0, double r1, double r2)
+{
+    const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
+    if (fabs(rz) < tol)
+        return 1;
+    const double q = 1.0 / rz;
+    if (dz == 1) {
+        const double u0 = r0 * q, u2 = r2 * q;
+        const double t[6] = {f0 * u0, f0 * u2, f1 * u0, f1 * u2, f2 * u0, f2 * u2};
+        for (int a = 0; a < 3; a++) {
+            bi[3 * a] -= t[2 * a];
+            bj[3 * a] += t[2 * a];
+            bi[3 * a + 2] -= t[2 * a + 1];
+            bj[3 * a + 2] += t[2 * a + 1];
+        }
+        return 0;
+    }
+    const int o = dz == 2 ? 0 : 1;
+    const double u0 = (dz == 2 ? r0 : r1) * q, u1 = (dz == 2 ? r1 : r2) * q;
+    double *__restrict pi = bi + o, *__restrict pj = bj + o;
+#if defined(__SSE2__)
+    const __m128d U = _mm_set_pd(u1, u0);
+    const __m128d t0 = _mm_mul_pd(_mm_set1_pd(f0), U);
+    const __m128d t1 = _mm_mul_pd(_mm_set1_pd(f1), U);
+    const __m128d t2 = _mm_mul_pd(_mm_set1_pd(f2), U);
+    _mm_storeu_pd(pi, _mm_sub_pd(_mm_loadu_pd(pi), t0));
+    _mm_storeu_pd(pi + 3, _mm_sub_pd(_mm_loadu_pd(pi + 3), t1));
+    _mm_storeu_pd(pi + 6, _mm_sub_pd(_mm_loadu_pd(pi + 6), t2));
+    _mm_storeu_pd(pj, _mm_add_pd(_mm_loadu_pd(pj), t0));
+    _mm_storeu_pd(pj + 3, _mm_add_pd(_mm_loadu_pd(pj + 3), t1));
+    _mm_storeu_pd(pj + 6, _mm_add_pd(_mm_loadu_pd(pj + 6), t2));
+#else
+    const double f[3] = {f0, f1, f2};
+    for (int a = 0; a < 3; a++) {
+        pi[3 * a] -= f[a] * u0;
+        pi[3 * a + 1] -= f[a] * u1;
+        pj[3 * a] += f[a] * u0;
+        pj[3 * a + 1] += f[a] * u1;
+    }
+#endif
+    return 0;
+}
+
+static inline int pydpm_psum_pair6(double *__restrict bi, double *__restrict bj, int dz,
+                                   double tol, double f0, double f1, double f2, double r0,
+                                   double r1, double r2)
+{
+    if (dz == 2)
+        return pydpm_psum_pair6_dz(bi, bj, 2, tol, f0, f1, f2, r0, r1, r2);
+    if (dz == 0)
+        return pydpm_psum_pair6_dz(bi, bj, 0, tol, f0, f1, f2, r0, r1, r2);
+    return pydpm_psum_pair6_dz(bi, bj, 1, tol, f0, f1, f2, r0, r1, r2);
 }
 
 /* T = f (x) r (row-major 3x3, T[3 a + b] = f_a r_b): a contact's stress tensor */
