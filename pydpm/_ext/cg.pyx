@@ -1334,10 +1334,11 @@ cdef extern from *:
 
     #endif
 
-    /* Function multi-versioning: on x86-64 with GCC (>= 11) the particle kernel below is also
-       compiled for x86-64-v3 (AVX2 + FMA) and chosen at load time on machines that have it. */
+    /* Function multi-versioning: on x86-64 with GCC (>= 11) the particle kernels below are also
+       compiled for x86-64-v4 (AVX-512) and x86-64-v3 (AVX2 + FMA), one chosen at load time for
+       the machine. */
     #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 11
-    #define CG_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+    #define CG_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
     #else
     #define CG_CLONES
     #endif
@@ -1351,8 +1352,13 @@ cdef extern from *:
        10 number, 11 volume. zero_b: clear the B rows after reading them. Returns 0, or 2 if a
        bucket offset is out of range. */
     /* GCC vector extensions: 4 and 2 doubles (AVX in the x86-64-v3 clone, SSE2 pairs otherwise) */
+    typedef double cg_v8 __attribute__((vector_size(64)));
     typedef double cg_v4 __attribute__((vector_size(32)));
     typedef double cg_v2 __attribute__((vector_size(16)));
+    static inline __attribute__((always_inline)) cg_v8 cg_ld8(const double *p)
+    { cg_v8 v; __builtin_memcpy(&v, p, sizeof v); return v; }
+    static inline __attribute__((always_inline)) void cg_st8(double *p, cg_v8 v)
+    { __builtin_memcpy(p, &v, sizeof v); }
     static inline __attribute__((always_inline)) cg_v4 cg_ld4(const double *p)
     { cg_v4 v; __builtin_memcpy(&v, p, sizeof v); return v; }
     static inline __attribute__((always_inline)) void cg_st4(double *p, cg_v4 v)
@@ -1404,6 +1410,31 @@ cdef extern from *:
         cg_st2(y + 8, cg_ld2(y + 8) + p2 * cg_ld2(x + 8));
     }
 
+    /* AVX-512 in the interleaved kernel: -1 not yet asked, 0 no, 1 yes (cg_set_wide: tests) */
+    static int cg_wide = -1;
+    static inline int cg_use_wide(void)
+    {
+        if (cg_wide < 0) {
+    #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 11
+            __builtin_cpu_init();
+            cg_wide = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+                      __builtin_cpu_supports("avx512vl");
+    #else
+            cg_wide = 0;
+    #endif
+        }
+        return cg_wide;
+    }
+    static int cg_set_wide(int on)
+    {
+        const int had = cg_use_wide();
+        cg_wide = -1;
+        if (on && cg_use_wide())
+            return had;
+        cg_wide = 0;
+        return had;
+    }
+
     CG_CLONES
     static int cg_poly_particles(int n, const double *__restrict x, const double *__restrict v,
                                  const double *__restrict r, const double *__restrict mass,
@@ -1425,6 +1456,7 @@ cdef extern from *:
         const int ci = (int)cih;
         const double cf = cih - ci, tb = G + ci + 4.0;
         const int A1A1 = A1 * A1, kc = ci * A1 + ci;
+        const int wide = cg_use_wide();
         if (ci + 2 > A1)
             return 2;
         for (int k = 0; k < n; k++) {
@@ -1466,10 +1498,33 @@ cdef extern from *:
             tp[4] = tp[2] * tp[2];
             tp[5] = tp[4] * tt;
             if (inter) {
-                /* one 20-wide value vector (10 values, 9 contact sums and the rows' zero pad) in
-                   5 registers times 6 powers (the kinetic values' 6th power is never read) */
+                /* one 20-wide value vector (10 values, 9 contact sums and the rows' zero pad)
+                   times 6 powers (the kinetic values' 6th power is never read): in 8 + 8 + 4
+                   lanes where the machine has AVX-512 (3 registers; chosen at run time, since
+                   the clones share this source), else 4 x 5 (AVX2 registers, SSE2 pairs) */
                 double *__restrict b = B + (Py_ssize_t)bstride * k + boff;
                 const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
+                if (wide) {
+                    const cg_v8 V0 = {mk, p0, p1, p2, p0 * v0, p0 * v1, p0 * v2, p1 * v1};
+                    const cg_v8 V1 = {p1 * v2, p2 * v2, b[0], b[1], b[2], b[3], b[4], b[5]};
+                    const cg_v4 V2 = cg_ld4(b + 6);      /* b[9]: the zero pad */
+                    if (zero_b) {
+                        const cg_v8 z8 = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+                        const cg_v2 z2 = {0.0, 0.0};
+                        cg_st8(b, z8);
+                        cg_st2(b + 8, z2);
+                    }
+                    for (int q = 0; q < 6; q++) {
+                        const double p = tp[q];
+                        const cg_v8 P = {p, p, p, p, p, p, p, p};
+                        const cg_v4 P4 = {p, p, p, p};
+                        double *__restrict y = row + 20 * q;
+                        cg_st8(y, cg_ld8(y) + P * V0);
+                        cg_st8(y + 8, cg_ld8(y + 8) + P * V1);
+                        cg_st4(y + 16, cg_ld4(y + 16) + P4 * V2);
+                    }
+                    continue;
+                }
                 const cg_v4 V0 = {mk, p0, p1, p2};
                 const cg_v4 V1 = {p0 * v0, p0 * v1, p0 * v2, p1 * v1};
                 const cg_v4 V2 = {p1 * v2, p2 * v2, b[0], b[1]};
@@ -1628,6 +1683,7 @@ cdef extern from * nogil:
                           double c, int A1, int nk, double* B, int bstride, int boff,
                           int zero_b, double* M, int mw, int ks, int kb, int bs, int fab,
                           unsigned char* used)
+    int cg_set_wide(int on)
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
                      double ctol, double* acc, int* direct)
@@ -2181,6 +2237,13 @@ cdef inline void outer_fr(const double* f, double r0, double r1, double r2,
                           double* T) noexcept nogil:
     """T = f (x) r (row-major 3x3): the contact-stress tensor of force f over branch r."""
     pydpm_outer_fr(T, f[0], f[1], f[2], r0, r1, r2)
+
+
+def set_wide(bint on):
+    """Use the AVX-512 form of the interleaved particle kernel where the machine has AVX-512
+    (the default), or the AVX2/SSE2 one (``on`` False: tests compare the two). Returns whether
+    it was in use before."""
+    return bool(cg_set_wide(1 if on else 0))
 
 
 cdef class Accumulator:

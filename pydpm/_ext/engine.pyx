@@ -2048,7 +2048,9 @@ cdef class Engine:
         cdef const int* cpj
         cdef double* hist
         cdef double maxr
-        cdef int early, nfar, fast
+        cdef int early, nfar, fast, pw
+        cdef const double* cim
+        cdef double* pcol
         self._fill_ctx(&c, record, dt_hist, pred)
         if record & CG_REC_PSUM:
             # pair sums from the serial fast loop only; elsewhere light records (cg_hook.pxd)
@@ -2067,6 +2069,9 @@ cdef class Engine:
                 self.psum_ok = 0
         cpi = c.pi
         cpj = c.pj
+        cim = c.im
+        pcol = c.psum + c.psum_dz if c.psum != NULL else NULL
+        pw = c.pw
         maxr = max_range(&c)
         for k in range(self.nw):
             for a in range(3):
@@ -2074,13 +2079,19 @@ cdef class Engine:
                 self.wtorque[k, a] = 0.0
         if nth <= 0:
             for i in range(n):
-                m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
+                m = 1.0 / cim[i] if cim[i] > 0.0 else 0.0
                 f[3 * i] = m * gx
                 f[3 * i + 1] = m * gy
                 f[3 * i + 2] = m * gz
                 t[3 * i] = 0.0
                 t[3 * i + 1] = 0.0
                 t[3 * i + 2] = 0.0
+                if pcol != NULL:
+                    # m g in the pair sums' columns dz (psum_force_column)
+                    pcol[0] = m * gx
+                    pcol[3] = m * gy
+                    pcol[6] = m * gz
+                    pcol += pw
             # early out: a candidate beyond reach (with the largest interaction range) only
             # drops its history, pair_one is not called (same result). It costs a second
             # distance test on touching pairs, so it is used only while at least 30 % of the
@@ -2091,9 +2102,11 @@ cdef class Engine:
             fast = self.fast_path and fast_ok(&c)
             if fast:
                 self.fast_passes += 1
-                nfar = pairs_fast(&c, f, t, 0, P)
                 if c.psum != NULL:
-                    psum_force_column(&c, n, f, gx, gy, gz)
+                    nfar = pairs_fast(&c, f, t, 0, P, <short>0)
+                    psum_force_column(&c, n, f)
+                else:
+                    nfar = pairs_fast(&c, f, t, 0, P, <char>0)
             elif early:
                 for k in range(P):
                     i = cpi[k]
@@ -2185,7 +2198,7 @@ cdef class Engine:
                     ch = 2 * u + ph
                     k0 = (P * ch) // FAST_CHUNKS
                     k1 = (P * (ch + 1)) // FAST_CHUNKS
-                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
+                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <char>0)
             nt = 0                              # nothing to gather
         else:
             for ch in prange(FAST_CHUNKS, nogil=True, schedule="dynamic", chunksize=1,
@@ -2193,10 +2206,16 @@ cdef class Engine:
                 k0 = (P * ch) // FAST_CHUNKS
                 k1 = (P * (ch + 1)) // FAST_CHUNKS
                 if ch == 0:
-                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
+                    # (pair sums are serial only: _forces turns them into light records on
+                    # threads; the branch is a second call site of the short version, which
+                    # keeps GCC from inlining it into _forces)
+                    if cc[ch].psum != NULL:
+                        nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <short>0)
+                    else:
+                        nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <char>0)
                 else:
                     nfc[ch] = pairs_fast(&cc[ch], fb + 3 * (ch - 1) * n,
-                                         tb + 3 * (ch - 1) * n, k0, k1)
+                                         tb + 3 * (ch - 1) * n, k0, k1, <char>0)
         # gather, in chunk order, only where a chunk scattered (touch_mask), zeroing the
         # buffers behind it (they stay zero for the next pass); adding a chunk's +0.0 to the
         # others would not change a sum, so this is the sum over all chunks
@@ -2632,16 +2651,17 @@ cdef extern from *:
                         double r2) noexcept nogil
 
 
-cdef inline void psum_pair(Ctx* c, double* psum, int pw, int dz, double tol, Py_ssize_t i,
-                           Py_ssize_t j, double f0, double f1, double f2, double r0, double r1,
-                           double r2) noexcept nogil:
+cdef inline void psum_pair(Ctx* c, Py_ssize_t i, Py_ssize_t j, double f0, double f1, double f2,
+                           double r0, double r1, double r2) noexcept nogil:
     # the per-particle pair sums of cg_hook.pxd (CG_REC_PSUM): force f on i, branch r = x_i - x_j;
     # rows of pw (10: the contact sums and a zero pad; 18: also the fabric sums) of psum, i's
     # and j's updated in place (i's row stays in L1 while i repeats: the list is grouped by i).
     # The columns T[3 a + dz] (= -+ f_a, exact for every pair) are filled by psum_force_column
-    # after the loop, so a pair costs six products (pairsum.h pydpm_psum_pair6). psum, pw, dz
-    # and tol are the caller's locals (c's fields would be re-read after every store).
-    cdef int a
+    # after the loop, so a pair costs six products (pairsum.h pydpm_psum_pair6). c's fields
+    # are read once, before the stores (after which they would be re-read).
+    cdef double* psum = c.psum
+    cdef int pw = c.pw, dz = c.psum_dz, a
+    cdef double tol = c.psum_tol
     cdef double* b
     if pw == 18:
         pydpm_psum_fabric(psum + pw * i, psum + pw * j, r0, r1, r2)
@@ -2656,35 +2676,33 @@ cdef inline void psum_pair(Ctx* c, double* psum, int pw, int dz, double tol, Py_
             b[2 + 3 * a + dz] = 0.0
 
 
-cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f, double gx,
-                                   double gy, double gz) noexcept nogil:
+cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:
     # after the fast pair loop: the pair sums' columns T[3 a + dz] of every particle are
     # -(the pair force on it)_a, the sum of -+ f_a over its pairs (f (x) r / r_dz has f in
-    # column dz), read from the forces, which hold m g + the pair forces (no wall yet)
-    cdef int dz = c.psum_dz, pw = c.pw
+    # column dz): m g (put there by Engine._forces with the forces' initial m g) minus the
+    # forces, which hold m g + the pair forces (no wall yet)
+    cdef int pw = c.pw
     cdef Py_ssize_t k
-    cdef double m
-    cdef double* b
+    cdef double* b = c.psum + c.psum_dz
     for k in range(n):
-        m = 1.0 / c.im[k] if c.im[k] > 0.0 else 0.0
-        b = c.psum + pw * k + dz
-        b[0] = m * gx - f[3 * k]
-        b[3] = m * gy - f[3 * k + 1]
-        b[6] = m * gz - f[3 * k + 2]
+        b[0] = b[0] - f[3 * k]
+        b[3] = b[3] - f[3 * k + 1]
+        b[6] = b[6] - f[3 * k + 2]
+        b += pw
 
 
-cdef inline void fast_records(Ctx* c, bint lit, double* psum, int pw, int dz, double tol,
-                              Py_ssize_t k, Py_ssize_t i, Py_ssize_t j, double q0, double q1,
-                              double q2, double d0, double d1, double d2) noexcept nogil:
+cdef inline void fast_records(Ctx* c, bint lit, bint sums, Py_ssize_t k, Py_ssize_t i,
+                              Py_ssize_t j, double q0, double q1, double q2, double d0,
+                              double d1, double d2) noexcept nogil:
     # what the fast pair loop records of an interacting candidate k (force q on i, branch d):
-    # the light record (lit) and the per-particle pair sums (psum != NULL), cg_hook.pxd
+    # the light record (lit) and the per-particle pair sums (sums), cg_hook.pxd
     if lit:
         c.pact[k] = 1
         c.pfl[3 * k] = q0
         c.pfl[3 * k + 1] = q1
         c.pfl[3 * k + 2] = q2
-    if psum != NULL:
-        psum_pair(c, psum, pw, dz, tol, i, j, q0, q1, q2, d0, d1, d2)
+    if sums:
+        psum_pair(c, i, j, q0, q1, q2, d0, d1, d2)
 
 
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
@@ -2782,10 +2800,18 @@ cdef inline void slide_fast(double* s, double n0, double n1, double n2, double v
     ft[2] = f2
 
 
-cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
-                           Py_ssize_t k1) noexcept nogil:
+ctypedef fused sum_mode:
+    # pairs_fast's two compiled versions: without (char) and with (short) the CG pair sums, so
+    # the loop without them carries none of their code
+    char
+    short
+
+
+cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize_t k1,
+                           sum_mode mode) noexcept nogil:
     """Candidate pairs k0 <= k < k1 of a `fast_ok` scene, scattered into f and t in list
-    order. Returns the number of candidates not interacting."""
+    order. Returns the number of candidates not interacting. ``mode``: a ``short`` for the
+    version that makes the CG pair sums (c.psum), a ``char`` for the one without."""
     cdef const double* x = c.x
     cdef const double* v = c.v
     cdef const double* w = c.w
@@ -2813,10 +2839,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     # light records (fast_ok admits no full ones): active flag and force on i per candidate;
     # or the per-particle pair sums (cg_hook.pxd CG_REC_PSUM)
     cdef bint lit = c.pfl != NULL
-    cdef bint sums = c.psum != NULL
-    cdef double* psum = c.psum
-    cdef int pw = c.pw, dz = c.psum_dz
-    cdef double tol = c.psum_tol
+    cdef bint sums = False
     cdef unsigned char* pact = c.pact
     # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
     # wrap-around semantics (-fwrapv), which costs a sign extension per access
@@ -2843,6 +2866,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     cdef double nrm[3]
     cdef double d[3]
     cdef double* hist
+    if sum_mode is short:
+        sums = c.psum != NULL
     for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
@@ -2900,7 +2925,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
                 fi[a] += fn * nrm[a]
                 fj[a] -= fn * nrm[a]
             if lit or sums:
-                fast_records(c, lit, psum, pw, dz, tol, k, i, j, fn * nrm[0], fn * nrm[1],
+                fast_records(c, lit, sums, k, i, j, fn * nrm[0], fn * nrm[1],
                              fn * nrm[2], d0, d1, d2)
             continue
         dist = sqrt(dist2)
@@ -2983,7 +3008,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[1] -= q1
             fj[2] -= q2
             if lit or sums:
-                fast_records(c, lit, psum, pw, dz, tol, k, i, j, q0, q1, q2, d0, d1, d2)
+                fast_records(c, lit, sums, k, i, j, q0, q1, q2, d0, d1, d2)
             continue
         if pred:
             # laws.pxd normal_force, linear law, a contact whose window meets no edge
@@ -3049,7 +3074,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[1] -= q1
             fj[2] -= q2
         if lit or sums:
-            fast_records(c, lit, psum, pw, dz, tol, k, i, j, q0, q1, q2, d0, d1, d2)
+            fast_records(c, lit, sums, k, i, j, q0, q1, q2, d0, d1, d2)
     return nfar
 
 
