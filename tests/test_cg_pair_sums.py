@@ -183,3 +183,28 @@ def test_two_accumulators_that_could_read_the_sums_agree():
     assert sim.engine.psum_passes - p0 == a.count == b.count == 9
     compare(a.average, b.average.data, 1e-12)
     assert np.abs(a.average.contact_stress).max() > 0
+
+
+def test_avx512_and_avx2_forms_of_the_particle_kernel_agree():
+    # the interleaved particle kernel has an AVX-512 form (8 + 8 + 4 lanes), used where the
+    # machine has AVX-512, and the AVX2/SSE2 one (4 x 5); both sum the same products in the
+    # same order per lane, so they agree to round-off (here: the same run twice, each form)
+    from pydpm._ext import cg as _cg
+    _cg.set_wide(True)
+    if not _cg.set_wide(True):
+        pytest.skip("this machine has no AVX-512: the kernel has one form here")
+    out = {}
+    try:
+        for wide in (True, False):
+            _cg.set_wide(wide)
+            sim = falling()
+            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
+            sim.writers[:] = [w]
+            sim.run(steps=6, progress=False)
+            assert w.count == 7
+            out[wide] = w.average
+    finally:
+        _cg.set_wide(True)
+    compare(out[True], out[False].data, 1e-13)
+    assert np.abs(out[False].contact_stress).max() > 0
