@@ -87,6 +87,28 @@ def launched_by_mpirun() -> bool:
     return False
 
 
+def import_mpi():
+    """mpi4py's MPI module. The first import initialises MPI: before it, under Open MPI, a
+    waiting process is set to yield its core (``OMPI_MCA_mpi_yield_when_idle=1`` unless the
+    environment sets it): Open MPI otherwise spins on the core while it waits, which on a
+    machine with more runnable processes than cores takes the core from the very process the
+    rank waits for (see `_wait`)."""
+    if "OMPI_COMM_WORLD_SIZE" in os.environ:
+        os.environ.setdefault("OMPI_MCA_mpi_yield_when_idle", "1")
+    from mpi4py import MPI
+    return MPI
+
+
+def _short_timer_slack():
+    """Timer slack of this process 1 us (Linux prctl; default 50 us): the naps of `_wait`
+    end close to when they were asked to."""
+    try:
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)   # PR_SET_TIMERSLACK
+    except (OSError, AttributeError, TypeError):          # pragma: no cover (not Linux)
+        pass
+
+
 def resolve_comm(comm):
     """The communicator a Simulation uses: None -> MPI.COMM_WORLD when launched by mpirun
     with several processes (else serial), False -> serial, else the given communicator."""
@@ -95,8 +117,7 @@ def resolve_comm(comm):
     if comm is None:
         if not launched_by_mpirun():
             return None
-        from mpi4py import MPI
-        comm = MPI.COMM_WORLD
+        comm = import_mpi().COMM_WORLD
     return comm if comm.Get_size() > 1 else None
 
 
@@ -220,6 +241,11 @@ def _dtype(arr):
 # up to this many ranks the step flags ride on the ghost refresh (one message to every other
 # rank); beyond, they take one all-reduce (log K latency) and the refresh carries ghosts only
 _FLAGS_IN_REFRESH_MAX_RANKS = 8
+# waiting for a message (`Parallel._wait`): test for WAIT_SPIN seconds, then nap WAIT_NAP
+# seconds between tests
+WAIT_SPIN = 100e-6
+WAIT_NAP = 20e-6
+_REFRESH_TAG = 0x7D01
 _ERR_CODES = 16        # engine error codes are small integers (0 = none)
 
 # counters of boundaries that each rank accumulates for its own particles
@@ -230,8 +256,10 @@ class Parallel:
     """The MPI side of one Simulation (``sim.parallel``)."""
 
     def __init__(self, sim, comm):
-        from mpi4py import MPI
+        MPI = import_mpi()
         self.MPI = MPI
+        _short_timer_slack()
+        self._refresh_reqs = []
         self.sim = sim
         self.comm = comm
         self.rank = comm.Get_rank()
@@ -282,8 +310,33 @@ class Parallel:
         scalar = np.ndim(value) == 0
         a = np.array(np.atleast_1d(np.asarray(value, dtype=float)), order="C")
         out = np.empty_like(a)
-        self.comm.Allreduce(a, out, op=o)
+        self._wait(self.comm.Iallreduce(a, out, op=o))
         return float(out[0]) if scalar else out
+
+    def _wait(self, req):
+        """Complete a request (or a list of them) without holding the core for long: test
+        for WAIT_SPIN seconds (the usual step-to-step jitter), then sleep WAIT_NAP seconds
+        between tests. A rank that spins while it waits for a slower one keeps a core that
+        another process on this machine could use, which then runs on the core of the rank
+        being waited for and slows it further: with one extra busy process on a 2-core
+        machine a spinning 2-rank run went 3x slower than serial."""
+        if isinstance(req, list):
+            reqs, testall = req, self.MPI.Request.Testall
+
+            def test():
+                return testall(reqs)
+        else:
+            test = req.Test
+        if test():
+            return
+        pc = _time.perf_counter
+        end = pc() + WAIT_SPIN
+        while pc() < end:
+            if test():
+                return
+        nap = _time.sleep
+        while not test():
+            nap(WAIT_NAP)
 
     def _alltoallv(self, send, counts):
         """Exchange rows of a 2D array: rows [displ[r], displ[r]+counts[r]) go to rank r."""
@@ -514,7 +567,7 @@ class Parallel:
                 st[2:] = [len(x) for x in pre["segs"]]
             allst = np.empty((K, 2 + K), np.int64)
             ta = _time.perf_counter()
-            self.comm.Allgather(st, allst)
+            self._wait(self.comm.Iallgather(st, allst))
             self._tick("x_allgather", ta)
             self.counts = allst[:, 0].copy()
             if allst[:, 1].any():
@@ -625,14 +678,14 @@ class Parallel:
         sc = np.array([len(x) for x in segs], np.int64)
         if rc is None:
             rc = np.empty(K, np.int64)
-            self.comm.Alltoall(sc, rc)
+            self._wait(self.comm.Ialltoall(sc, rc))
         else:
             rc = np.ascontiguousarray(rc, np.int64)
         send = np.concatenate(segs) if K else np.zeros(0, np.uint8)
         recv = np.empty(int(rc.sum()), np.uint8)
         sd = np.concatenate([[0], np.cumsum(sc)[:-1]])
         rd = np.concatenate([[0], np.cumsum(rc)[:-1]])
-        self.comm.Alltoallv([send, (sc, sd), MPI.BYTE], [recv, (rc, rd), MPI.BYTE])
+        self._wait(self.comm.Ialltoallv([send, (sc, sd), MPI.BYTE], [recv, (rc, rd), MPI.BYTE]))
         return [recv[rd[r]:rd[r] + rc[r]] for r in range(K)]
 
     def _neighbours(self, band):
@@ -867,8 +920,24 @@ class Parallel:
         rc = np.where(np.arange(K) == me, 0, nf + 15 * self.recv_counts).astype(np.int64)
         self._send_buf = np.empty(int(sc.sum()))
         self._recv_buf = np.empty(int(rc.sum()))
-        self._refresh_layout = ((sc, np.concatenate([[0], np.cumsum(sc)[:-1]])),
-                                (rc, np.concatenate([[0], np.cumsum(rc)[:-1]])))
+        sd = np.concatenate([[0], np.cumsum(sc)[:-1]]).astype(np.int64)
+        rd = np.concatenate([[0], np.cumsum(rc)[:-1]]).astype(np.int64)
+        self._refresh_layout = ((sc, sd), (rc, rd))
+        # persistent requests, one receive and one send per rank with something to say (all
+        # ranks while the flags ride on the refresh), on views of the two buffers: a step
+        # starts them all and waits for them (see _wait)
+        for q in self._refresh_reqs:
+            q.Free()
+        reqs = []
+        for r in range(K):
+            if r != me and rc[r]:
+                reqs.append(self.comm.Recv_init(self._recv_buf[rd[r]:rd[r] + rc[r]], r,
+                                                _REFRESH_TAG))
+        for r in range(K):
+            if r != me and sc[r]:
+                reqs.append(self.comm.Send_init(self._send_buf[sd[r]:sd[r] + sc[r]], r,
+                                                _REFRESH_TAG))
+        self._refresh_reqs = reqs
 
     def _exchange(self):
         sim = self.sim
@@ -1023,13 +1092,14 @@ class Parallel:
         flags = np.array([float(far), float(error)])
         if not nf:
             # many ranks: the flags by one reduction (log K), not one message per rank
-            self.comm.Allreduce(flags.copy(), flags, op=self.MPI.MAX)
+            self._wait(self.comm.Iallreduce(flags.copy(), flags, op=self.MPI.MAX))
         X.refresh_pack(b["position"], b["velocity"], b["angular_velocity"], vd, wd,
                        self.send_idx, self.send_counts, self.rank, float(far), float(error),
                        self._send_buf, nf)
-        (sc, sd), (rc, rd) = self._refresh_layout
-        D = self.MPI.DOUBLE
-        self.comm.Alltoallv([self._send_buf, (sc, sd), D], [self._recv_buf, (rc, rd), D])
+        reqs = self._refresh_reqs
+        if reqs:
+            self.MPI.Prequest.Startall(reqs)
+            self._wait(reqs)
         if nf:
             X.refresh_flags(self._recv_buf, self.recv_counts, self.rank, flags)
         if not flags.any():
@@ -1119,7 +1189,7 @@ class Parallel:
         if extra and error:
             buf[6 * W + min(int(error), extra - 1)] = 1.0
         tot = np.empty_like(buf)
-        self.comm.Allreduce(buf, tot, op=self.MPI.SUM)
+        self._wait(self.comm.Iallreduce(buf, tot, op=self.MPI.SUM))
         if W:
             v["force"][:W] = tot[:3 * W].reshape(W, 3)
             v["torque"][:W] = tot[3 * W:6 * W].reshape(W, 3)
