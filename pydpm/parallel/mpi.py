@@ -63,6 +63,7 @@ same scene, and ``Simulation`` uses MPI.COMM_WORLD when it was started by mpirun
 """
 from __future__ import annotations
 
+import gc as _gc
 import os
 import time as _time
 
@@ -873,7 +874,9 @@ class Parallel:
             wk, wh = wk[o], wh[o]
         # the owned rows in id order: the old order without emigrants, merged with immigrants
         new_perm = None
-        if perm is not None and len(perm) == n_old:
+        if perm is not None and len(perm) == n_old and not len(emig) and not m:
+            new_perm = perm                  # the owned rows did not change
+        elif perm is not None and len(perm) == n_old:
             a = newpos[np.asarray(perm)]
             a = a[a >= 0]
             ids = b["id"]
@@ -1149,20 +1152,28 @@ class Parallel:
             e.compute_forces(record=False)
         done = 0
         tick = self._tick
-        for s in range(nsteps):
-            # a rank whose last step failed does not start another one; all stop together
-            t0 = _time.perf_counter()
-            far = e.half_step() if not e.error else False
-            tick("half_step", t0)
-            out = self.refresh_ghosts(far, e.error)      # also all ranks' flags
-            if out[1]:
-                break
-            if out[0]:
-                self.exchange()
-            t0 = _time.perf_counter()
-            e.finish_step(record and s == nsteps - 1)
-            tick("finish_step", t0)
-            done += 1
+        # no cyclic garbage collection inside the loop (its pauses, up to a few ms on one
+        # rank, would hold up the others at the next refresh; the loop makes no cycles)
+        gc_on = _gc.isenabled()
+        _gc.disable()
+        try:
+            for s in range(nsteps):
+                # a rank whose last step failed does not start another one; all stop together
+                t0 = _time.perf_counter()
+                far = e.half_step() if not e.error else False
+                tick("half_step", t0)
+                out = self.refresh_ghosts(far, e.error)      # also all ranks' flags
+                if out[1]:
+                    break
+                if out[0]:
+                    self.exchange()
+                t0 = _time.perf_counter()
+                e.finish_step(record and s == nsteps - 1)
+                tick("finish_step", t0)
+                done += 1
+        finally:
+            if gc_on:
+                _gc.enable()
         # one reduction ends the block: every rank's error code (one count per code, the
         # highest code present wins, as a maximum would) and the wall forces and torques
         t0 = _time.perf_counter()
