@@ -323,6 +323,14 @@ def main(argv=None):
                   f"{'/'.join(f'{x:.2f}' for x in r['round_speedups'])}, median "
                   f"{r['median_speedup']:.2f})  "
                   f"CPU-time speed-up {r['cpu_speedup']:.2f}{extra}", flush=True)
+            if label != "serial" and "2 serial" in best and label != "2 serial":
+                # this configuration's speed-up over what two serial copies reached in the
+                # same round (the machine's capacity then): the share of it the split keeps
+                cap = [a / b for a, b in zip(r["round_speedups"],
+                                             best["2 serial"]["round_speedups"])]
+                r["of_capacity"] = cap
+                print(f"    of the round's 2-serial capacity: "
+                      f"{'/'.join(f'{x:.2f}' for x in cap)}", flush=True)
             if "phases_max" in r:
                 ph = r["phases_max"]
                 pc = r["phases_cpu_max"]
