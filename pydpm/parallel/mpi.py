@@ -105,7 +105,8 @@ def _short_timer_slack():
     end close to when they were asked to."""
     try:
         import ctypes
-        ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)   # PR_SET_TIMERSLACK
+        ul = ctypes.c_ulong
+        ctypes.CDLL(None).prctl(29, ul(1000), ul(0), ul(0), ul(0))   # PR_SET_TIMERSLACK
     except (OSError, AttributeError, TypeError):          # pragma: no cover (not Linux)
         pass
 
