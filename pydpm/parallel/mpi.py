@@ -29,12 +29,18 @@ How it works (see ARCHITECTURE.md, "Parallel"):
   dropped. A pair of particles owned by two ranks is computed on both, from identical inputs,
   so both ranks hold the same contact history for it.
 * **Every step.** ``engine.half_step()`` (kick, drift, walls move) on every rank; then one
-  buffer-based Alltoallv carries, to every other rank, this rank's two step flags (needs a
-  rebuild, error) followed by the new position, velocity, angular velocity and dashpot
-  velocity estimates of the ghosts it owns there (15 numbers per ghost; packed and unpacked
-  in Cython, pydpm/_ext/exchange.pyx). If no rank raised a flag the ghosts' rows are written
-  and ``engine.finish_step()`` computes forces and kicks; otherwise all ranks rebuild first.
-  A block of steps ends with one reduction that sums the wall forces and spreads errors.
+  message to every other rank (persistent point-to-point requests, made at each exchange)
+  carries this rank's two step flags (needs a rebuild, error) followed by the new position,
+  velocity, angular velocity and dashpot velocity estimates of the ghosts it owns there (15
+  numbers per ghost; packed and unpacked in Cython, pydpm/_ext/exchange.pyx). If no rank
+  raised a flag the ghosts' rows are written and ``engine.finish_step()`` computes forces
+  and kicks; otherwise all ranks rebuild first. A block of steps ends with one reduction
+  that sums the wall forces and spreads errors.
+* **Waiting.** The step loop's messages and collectives are non-blocking requests completed
+  by ``Parallel._wait``: it tests for ``WAIT_SPIN`` (100 us), then sleeps ``WAIT_NAP``
+  (20 us) between tests, so that a waiting rank gives its core to whatever else runs on the
+  machine instead of spinning on it (Open MPI's blocking calls spin; they are set to yield,
+  ``OMPI_MCA_mpi_yield_when_idle=1``, unless the environment says otherwise).
 * **Rebuild (incremental).** When some particle anywhere moved more than skin/2 (the same
   Verlet rule as in serial): a compiled pass wraps periodic coordinates and finds the owned
   particles that left the cell; only these migrate, in one message per rank holding their
