@@ -34,15 +34,16 @@ def compare(avg, ref, tol):
         assert np.abs(avg.data[name] - b).max() <= tol * scale, name
 
 
-@pytest.mark.parametrize("fname", ["lucy", "linear"])
+@pytest.mark.parametrize("fname,fields", [("lucy", "stress"), ("lucy", "all"),
+                                          ("linear", "stress"), ("linear", "all"),
+                                          ("gauss", "stress")])
 @pytest.mark.parametrize("every", [1, 3])
-@pytest.mark.parametrize("fields", ["stress", "all"])
 def test_pair_sums_equal_post_processing_of_each_step(fname, every, fields):
     # two copies of one run (runtime CG does not change the trajectory): the compiled
     # accumulator on one, post-processing of every step's records on the other (a writer that
     # needs records makes the engine write full records, which the fast loop does not)
     a, b = falling(), falling()
-    f = cg.Lucy(2e-3) if fname == "lucy" else cg.Linear(2e-3)
+    f = {"lucy": cg.Lucy(2e-3), "linear": cg.Linear(2e-3), "gauss": cg.Gaussian(0.7e-3)}[fname]
     grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
     t_min = a.time + 0.5 * a.dt
     kw = {"fields": FIELDS} if fields == "stress" else {}      # all: fabric, numbers too
@@ -140,15 +141,17 @@ def test_light_records_and_threads_give_the_same_average(fields):
 def test_which_accumulators_read_pair_sums():
     z = cg.Grid("Z", domain=((0, 0, 0), (L, L, 0.03)), n=20)
     sim = column(n=16, seed=1)
-    g = cg.RuntimeCG(z, cg.Gaussian(0.7e-3), average="time", fields=FIELDS)
+    g = cg.RuntimeCG(z, cg.Gaussian(0.7e-3), average="time", fields=FIELDS + ("fabric",))
+    gs = cg.RuntimeCG(z, cg.Gaussian(0.7e-3), average="time", fields=FIELDS)
     hs = cg.RuntimeCG(z, cg.Heaviside(2e-3), average="time", fields=FIELDS)
     kin = cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", fields=("density", "fabric"))
     fab = cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", fields=FIELDS + ("fabric",))
     ok = cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", fields=FIELDS)
-    for w in (g, hs, kin, fab, ok):
+    for w in (g, gs, hs, kin, fab, ok):
         assert w.attach_compiled(sim)
-    # the Gaussian and Heaviside, and fabric without contact stress, read records
+    # Heaviside, the Gaussian with fabric, and fabric without contact stress read records
     assert g.compiled.pair_sums is None and hs.compiled.pair_sums is None
+    assert gs.compiled.pair_sums == (2, gs.compiled.pair_sums[1], False)
     assert kin.compiled.pair_sums is None
     tol = ok.compiled.pair_sums[1]
     assert ok.compiled.pair_sums == (2, tol, False) and fab.compiled.pair_sums == (2, tol, True)

@@ -1283,7 +1283,7 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
 import numpy as np
 
 from pydpm._ext.cg_hook cimport CGView
-from libc.stdlib cimport malloc, realloc, free
+from libc.stdlib cimport malloc, calloc, realloc, free
 from posix.time cimport clock_gettime, timespec, CLOCK_THREAD_CPUTIME_ID
 
 cdef extern from *:
@@ -1800,6 +1800,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     cdef double za, zb
     cdef double* tnew
     cdef int* dnew
+    cdef double* sat = NULL
     cdef int nd
     cdef int dstride[1]
     # sums: the engine's per-particle pair sums (cg_hook.pxd CG_REC_PSUM) instead of pair records
@@ -2033,6 +2034,14 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     if ft == GAUSS and not psi and not fab:
         cg_gauss_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W, NW)
         return 0
+    qq = exp(-2.0 * aa * gh * gh)      # the Gaussian's ratio recurrence (below)
+    if sums and psi and not poly:
+        # the Gaussian from pair sums: Phi-weighted sums on the points in reach, the saturated
+        # Phi above reach by a running sum over the grid (sat: the sums by first point beyond)
+        sat = <double*>calloc((G + 1) * 9, sizeof(double))
+        if sat == NULL:
+            s.error = 3
+            return 0
     for k in range(n):
         z = x[3 * k + dz]
         mk = s.mass[k]
@@ -2060,6 +2069,8 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 ai = <double*>vw.psum + vw.pw * k
                 for m in range(9):
                     B[m] = ai[m]
+                for m in range(vw.pw):
+                    ai[m] = 0.0
         elif psi or fab:
             ai = acc + bstride * k
             for m in range(9):
@@ -2117,13 +2128,16 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         i1 = i0
         while i1 < G and gmin + i1 * gh - z < c:
             i1 += 1
+        if sat != NULL:
+            # pair sums: the non-compact Phi saturates (2 half) on the points beyond reach above
+            for m in range(9):
+                sat[9 * i1 + m] += B[m]
         if i1 <= i0:
             continue
         if ft == GAUSS:
             u = gmin + i0 * gh - z
             E = exp(-aa * u * u)
             R = exp(-aa * (2.0 * u * gh + gh * gh))
-            qq = exp(-2.0 * aa * gh * gh)
         for g in range(i0, i1):
             u = gmin + g * gh - z
             t = fabs(u)
@@ -2140,13 +2154,27 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 cg_outer_add(row, &wgt, 1, vals, nk)
             if psi:
                 if ft == GAUSS:
-                    ps = gc * erf(t * sq) - half
+                    ps = gc * erf(t * sq)
                 else:
-                    ps = horner6(s.qc, t) - half
-                ps = norm * ps if u >= 0.0 else -norm * ps
+                    ps = horner6(s.qc, t)
+                if sat != NULL:
+                    # pair sums: the non-compact Phi = int_-c^u phi (no steps)
+                    ps = norm * (half + ps) if u >= 0.0 else norm * (half - ps)
+                else:
+                    # records: the compact Psi, and the steps made in the pair loop
+                    ps = norm * (ps - half) if u >= 0.0 else norm * (half - ps)
                 # B[9] = 0: the padding adds nothing to the next column
                 cg_outer_add10(row + AC_CS, &ps, 1, B)
-    return 0
+    if sat != NULL:
+        for m in range(9):
+            B[m] = 0.0
+        for g in range(G):
+            row = W + g * NW + AC_CS
+            for m in range(9):
+                B[m] += sat[9 * g + m]
+                row[m] += norm * 2.0 * half * B[m]
+        free(sat)
+    return 1 if sums else 0
 
 
 cdef void shifted_coef(const double* a, int deg, double sg, double D, double* e) noexcept nogil:
@@ -2390,11 +2418,12 @@ cdef class Accumulator:
 
     @property
     def pair_sums(self):
-        """(axis, tolerance) if this accumulator can read the engine's per-particle pair sums
-        (cg_hook.pxd CG_REC_PSUM: a polynomial function, contact stress, no fabric), else
-        None; then it reads light pair records."""
-        if not self.use_pair_sums or self.s.ftype == GAUSS or self.s.ftype == HEAVISIDE or \
-                not self.s.groups & GR_CONTACT:
+        """(axis, tolerance, fabric) if this accumulator can read the engine's per-particle
+        pair sums (cg_hook.pxd CG_REC_PSUM: contact stress with Lucy or linear, or with the
+        Gaussian without fabric fields), else None; then it reads light pair records."""
+        if not self.use_pair_sums or self.s.ftype == HEAVISIDE or \
+                not self.s.groups & GR_CONTACT or \
+                (self.s.ftype == GAUSS and self.s.groups & GR_FABRIC):
             return None
         return (self.s.dz, self.s.ctol, bool(self.s.groups & GR_FABRIC))
 
