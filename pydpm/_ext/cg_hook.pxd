@@ -15,11 +15,13 @@ engine.pyx ``pairs_fast``): for every interacting pair (i, j) with force f on i 
 r = x_i - x_j, T = f (x) r / r_dz (9 doubles, T[3a + b] = f_a r_b / r_dz) is subtracted from
 row i and added to row j of ``psum`` (n, 10: 9 values and a zero pad; or n, 18 if the hook asks
 for fabric too: then 10 .. 16 hold the sums over both particles' contacts of n (x) n, xx xy xz
-yy yz zz with n = r / |r|, and the contact count, 17 a zero pad), in list order, except for pairs with
-|r_dz| < ``tol`` (the division would cost precision): these are listed in ``pdir`` (nd, 11)
-as x_i[dz], x_i[dz] - r_dz, f (x) r. Wall candidates get light records as above. The hook must
-leave rows 0 .. n - 1 of ``psum`` zero when it returns (it clears them as it reads them); the
-engine keeps them zero between passes. Where the fast
+yy yz zz with n = r / |r|, and the contact count, 17 a zero pad). The columns T[3a + dz] (f_a
+itself) hold, for every particle, minus its total pair force (made from the forces after the
+pair loop, so they cover every pair); the other six columns are summed per pair, in list order,
+except for pairs with |r_dz| < ``tol`` (the division would cost precision): these are listed in
+``pdir`` (nd, 11) as x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero. Wall candidates
+get light records as above. The hook must leave rows 0 .. n - 1 of ``psum`` zero when it returns
+(it clears them as it reads them); the engine keeps them zero between passes. Where the fast
 loop does not run (other laws, threads, Lees-Edwards), the engine writes light records instead
 and the view's ``psum`` is NULL.
 """
