@@ -1351,7 +1351,8 @@ cdef extern from *:
        t = z - z_bucket. vals: 0 density, 1-3 momentum, 4-9 momentum flux (xx xy xz yy yz zz),
        10 number, 11 volume. zero_b: clear the B rows after reading them. Returns 0, or 2 if a
        bucket offset is out of range. */
-    /* GCC vector extensions: 4 and 2 doubles (AVX in the x86-64-v3 clone, SSE2 pairs otherwise) */
+    /* GCC vector extensions: 8, 4 and 2 doubles (a register each in the clone that has them,
+       split into narrower ones otherwise; the 8-wide form only where cg_use_wide says so) */
     typedef double cg_v8 __attribute__((vector_size(64)));
     typedef double cg_v4 __attribute__((vector_size(32)));
     typedef double cg_v2 __attribute__((vector_size(16)));
