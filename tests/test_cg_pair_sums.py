@@ -211,3 +211,34 @@ def test_avx512_and_avx2_forms_of_the_particle_kernel_agree():
         _cg.set_wide(True)
     compare(out[True], out[False].data, 1e-13)
     assert np.abs(out[False].contact_stress).max() > 0
+
+
+@pytest.mark.parametrize("fields", [FIELDS, ("density", "velocity", "kinetic_stress")])
+@pytest.mark.parametrize("wide", [True, False])
+def test_bucket_sorted_and_per_particle_forms_of_the_particle_kernel_agree(fields, wide):
+    # the polynomial particle kernel sums each bucket's moments in registers over the bucket's
+    # particles (counting-sorted by bucket) for the interleaved rows (with contact stress) and
+    # the kinetic rows; the per-particle form adds every particle to its row. The same run
+    # with each form: the fields agree to round-off, in both the AVX-512 and the AVX2 form
+    from pydpm._ext import cg as _cg
+    had_wide = _cg.set_wide(wide)
+    out = {}
+    try:
+        for sorted_ in (True, False):
+            _cg.set_sorted(sorted_)
+            sim = falling()
+            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=fields)
+            sim.writers[:] = [w]
+            sim.run(steps=6, progress=False)
+            assert w.count == 7
+            out[sorted_] = w.average
+    finally:
+        _cg.set_sorted(True)
+        _cg.set_wide(had_wide)
+    ref = out[False].data
+    for name, a in out[True].data.items():
+        scale = max(np.abs(ref[name]).max(), 1e-300)
+        assert np.abs(a - ref[name]).max() <= 1e-12 * scale, name
+    assert np.abs(out[True].density).max() > 0
+    assert np.abs(out[True].kinetic_stress).max() > 0

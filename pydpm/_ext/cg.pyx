@@ -1436,13 +1436,232 @@ cdef extern from *:
         return had;
     }
 
+    /* The bucket key of a particle at z (see cg_poly_particles) and t = z - z_bucket. Returns
+       2 (key not set) if z is NaN or a bucket offset is out of range. */
+    static inline __attribute__((always_inline)) int cg_poly_key(
+        double z, double gmin, double gh, double ih, int G, int ci, double cf, double tb, int A1,
+        int *keyp, double *ttp)
+    {
+        const int A1A1 = A1 * A1, kc = ci * A1 + ci;
+        double t = (z - gmin) * ih;
+        int g, key;
+        if (t >= ci + 2.0 && t < G - ci - 3.0) {
+            /* reach within the grid: no clamping */
+            const int gi = (int)t;
+            const double fr = t - gi;
+            g = gi + 1;
+            key = g * A1A1 + kc + (fr < cf) * A1 + (fr + cf >= 1.0);
+        } else {
+            if (t != t)
+                return 2;
+            /* far outside the grid every index is clamped anyway */
+            t = t < -tb ? -tb : (t > tb ? tb : t);
+            const double ft = floor(t);
+            const double fr = t - ft;
+            const int g1 = (int)ft + 1;
+            g = g1 < 0 ? 0 : (g1 > G ? G : g1);
+            int lo = g1 - ci - (fr < cf);
+            int hi = g1 + ci + (fr + cf >= 1.0);
+            lo = lo < 0 ? 0 : (lo > G ? G : lo);
+            hi = hi < 0 ? 0 : (hi > G ? G : hi);
+            if ((unsigned)(g - lo) >= (unsigned)A1 || (unsigned)(hi - g) >= (unsigned)A1)
+                return 2;
+            key = (g * A1 + (g - lo)) * A1 + (hi - g);
+        }
+        *keyp = key;
+        *ttp = z - (gmin + g * gh);
+        return 0;
+    }
+
+    /* The bucket-sorted form of the particle kernel (1: default; cg_set_sorted: tests); it
+       prefetches the rows of the particle CG_PF places on in sorted order */
+    #define CG_PF 8
+    static int cg_sorted = 1;
+    static int cg_set_sorted(int on)
+    {
+        const int had = cg_sorted;
+        cg_sorted = on != 0;
+        return had;
+    }
+
+    /* The bucket-sorted form of cg_poly_particles for its two common layouts: the interleaved
+       rows (inter: 10 values and 9 contact sums, 6 powers) and the kinetic rows (10 values, 5
+       powers, no contact sums). The particles are counting-sorted by bucket key (skey, stt:
+       key and t = z - z_bucket per particle; scnt: (G + 1) A1 A1 + 1 counters; sord: the
+       order), and each bucket's sums of t^q val are made in registers over its particles and
+       added to its moment row once, instead of a read-modify-write of the row (up to 960
+       bytes, in L2 for large grids) per particle. */
+    static inline __attribute__((always_inline)) int cg_poly_sorted(
+        int n, const double *__restrict x, const double *__restrict v,
+        const double *__restrict mass, int dz, double gmin, double gh, double ih, int G, int ci,
+        double cf, double tb, int A1, int inter, int wide, double *__restrict B, int zero_b,
+        double *__restrict M, int mw, unsigned char *__restrict used, int *__restrict skey,
+        int *__restrict sord, double *__restrict stt, int *__restrict scnt)
+    {
+        const int nbk = (G + 1) * A1 * A1;
+        __builtin_memset(scnt, 0, (size_t)(nbk + 1) * sizeof(int));
+        for (int k = 0; k < n; k++) {
+            int key;
+            double tt;
+            if (cg_poly_key(x[3 * k + dz], gmin, gh, ih, G, ci, cf, tb, A1, &key, &tt))
+                return 2;
+            skey[k] = key;
+            stt[k] = tt;
+            scnt[key + 1]++;
+        }
+        for (int key = 0; key < nbk; key++)
+            scnt[key + 1] += scnt[key];
+        for (int k = 0; k < n; k++)
+            sord[scnt[skey[k]]++] = k;
+        /* now scnt[key] is the end of key's run in sord */
+        int p = 0;
+        while (p < n) {
+            const int key = skey[sord[p]], e = scnt[key];
+            used[key] = 1;
+            double *__restrict row = M + (Py_ssize_t)key * mw;
+            if (inter && wide) {
+                cg_v8 a0[6], a1[6];
+                cg_v4 a2[6];
+                for (int q = 0; q < 6; q++) {
+                    a0[q] = (cg_v8){0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+                    a1[q] = a0[q];
+                    a2[q] = (cg_v4){0.0, 0.0, 0.0, 0.0};
+                }
+                for (int s = p; s < e; s++) {
+                    const int k = sord[s];
+                    if (s + CG_PF < n) {
+                        /* the rows of the particles a few places on, in sorted order */
+                        const int kp = sord[s + CG_PF];
+                        __builtin_prefetch(B + (Py_ssize_t)10 * kp, 1);
+                        __builtin_prefetch(B + (Py_ssize_t)10 * kp + 8, 1);
+                        __builtin_prefetch(v + 3 * kp);
+                    }
+                    const double tt = stt[k], mk = mass[k];
+                    const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
+                    const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
+                    double *__restrict b = B + (Py_ssize_t)10 * k;
+                    const cg_v8 V0 = {mk, p0, p1, p2, p0 * v0, p0 * v1, p0 * v2, p1 * v1};
+                    const cg_v8 V1 = {p1 * v2, p2 * v2, b[0], b[1], b[2], b[3], b[4], b[5]};
+                    const cg_v4 V2 = cg_ld4(b + 6);      /* b[9]: the zero pad */
+                    if (zero_b) {
+                        const cg_v8 z8 = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+                        const cg_v2 z2 = {0.0, 0.0};
+                        cg_st8(b, z8);
+                        cg_st2(b + 8, z2);
+                    }
+                    const double t2 = tt * tt;
+                    const double tp[6] = {1.0, tt, t2, t2 * tt, t2 * t2, t2 * t2 * tt};
+                    for (int q = 0; q < 6; q++) {
+                        const double pq = tp[q];
+                        const cg_v8 P = {pq, pq, pq, pq, pq, pq, pq, pq};
+                        const cg_v4 P4 = {pq, pq, pq, pq};
+                        a0[q] += P * V0;
+                        a1[q] += P * V1;
+                        a2[q] += P4 * V2;
+                    }
+                }
+                for (int q = 0; q < 6; q++) {
+                    double *__restrict y = row + 20 * q;
+                    cg_st8(y, cg_ld8(y) + a0[q]);
+                    cg_st8(y + 8, cg_ld8(y + 8) + a1[q]);
+                    cg_st4(y + 16, cg_ld4(y + 16) + a2[q]);
+                }
+            } else if (inter) {
+                cg_v4 a[6][5];
+                for (int q = 0; q < 6; q++)
+                    for (int m = 0; m < 5; m++)
+                        a[q][m] = (cg_v4){0.0, 0.0, 0.0, 0.0};
+                for (int s = p; s < e; s++) {
+                    const int k = sord[s];
+                    if (s + CG_PF < n) {
+                        /* the rows of the particles a few places on, in sorted order */
+                        const int kp = sord[s + CG_PF];
+                        __builtin_prefetch(B + (Py_ssize_t)10 * kp, 1);
+                        __builtin_prefetch(B + (Py_ssize_t)10 * kp + 8, 1);
+                        __builtin_prefetch(v + 3 * kp);
+                    }
+                    const double tt = stt[k], mk = mass[k];
+                    const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
+                    const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
+                    double *__restrict b = B + (Py_ssize_t)10 * k;
+                    const cg_v4 V0 = {mk, p0, p1, p2};
+                    const cg_v4 V1 = {p0 * v0, p0 * v1, p0 * v2, p1 * v1};
+                    const cg_v4 V2 = {p1 * v2, p2 * v2, b[0], b[1]};
+                    const cg_v4 V3 = cg_ld4(b + 2);
+                    const cg_v4 V4 = cg_ld4(b + 6);      /* b[9]: the zero pad */
+                    if (zero_b) {
+                        const cg_v4 z4 = {0.0, 0.0, 0.0, 0.0};
+                        const cg_v2 z2 = {0.0, 0.0};
+                        cg_st4(b, z4);
+                        cg_st4(b + 4, z4);
+                        cg_st2(b + 8, z2);
+                    }
+                    const double t2 = tt * tt;
+                    const double tp[6] = {1.0, tt, t2, t2 * tt, t2 * t2, t2 * t2 * tt};
+                    for (int q = 0; q < 6; q++) {
+                        const double pq = tp[q];
+                        const cg_v4 P = {pq, pq, pq, pq};
+                        a[q][0] += P * V0;
+                        a[q][1] += P * V1;
+                        a[q][2] += P * V2;
+                        a[q][3] += P * V3;
+                        a[q][4] += P * V4;
+                    }
+                }
+                for (int q = 0; q < 6; q++)
+                    for (int m = 0; m < 5; m++) {
+                        double *__restrict y = row + 20 * q + 4 * m;
+                        cg_st4(y, cg_ld4(y) + a[q][m]);
+                    }
+            } else {
+                /* kinetic rows: value m, power q at 10 q + m */
+                cg_v4 a0[5], a1[5];
+                cg_v2 a2[5];
+                for (int q = 0; q < 5; q++) {
+                    a0[q] = (cg_v4){0.0, 0.0, 0.0, 0.0};
+                    a1[q] = a0[q];
+                    a2[q] = (cg_v2){0.0, 0.0};
+                }
+                for (int s = p; s < e; s++) {
+                    const int k = sord[s];
+                    const double tt = stt[k], mk = mass[k];
+                    const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
+                    const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
+                    const cg_v4 V0 = {mk, p0, p1, p2};
+                    const cg_v4 V1 = {p0 * v0, p0 * v1, p0 * v2, p1 * v1};
+                    const cg_v2 V2 = {p1 * v2, p2 * v2};
+                    const double t2 = tt * tt;
+                    const double tp[5] = {1.0, tt, t2, t2 * tt, t2 * t2};
+                    for (int q = 0; q < 5; q++) {
+                        const double pq = tp[q];
+                        const cg_v4 P = {pq, pq, pq, pq};
+                        const cg_v2 P2 = {pq, pq};
+                        a0[q] += P * V0;
+                        a1[q] += P * V1;
+                        a2[q] += P2 * V2;
+                    }
+                }
+                for (int q = 0; q < 5; q++) {
+                    double *__restrict y = row + 10 * q;
+                    cg_st4(y, cg_ld4(y) + a0[q]);
+                    cg_st4(y + 4, cg_ld4(y + 4) + a1[q]);
+                    cg_st2(y + 8, cg_ld2(y + 8) + a2[q]);
+                }
+            }
+            p = e;
+        }
+        return 0;
+    }
+
     CG_CLONES
     static int cg_poly_particles(int n, const double *__restrict x, const double *__restrict v,
                                  const double *__restrict r, const double *__restrict mass,
                                  int dz, double gmin, double gh, double ih, int G, double c,
                                  int A1, int nk, double *__restrict B, int bstride, int boff,
                                  int zero_b, double *__restrict M, int mw, int ks, int kb,
-                                 int bs, int fab, unsigned char *__restrict used)
+                                 int bs, int fab, unsigned char *__restrict used,
+                                 int *__restrict skey, int *__restrict sord,
+                                 double *__restrict stt, int *__restrict scnt)
     {
         /* row layout: value m, power q at q * ks + m; contact sum m, power q at kb + q * bs + m
            (interleaved for nk = 10 with contact sums: ks = bs = 20, kb = 10, 6 powers of both) */
@@ -1456,41 +1675,22 @@ cdef extern from *:
         const double cih = c * ih;
         const int ci = (int)cih;
         const double cf = cih - ci, tb = G + ci + 4.0;
-        const int A1A1 = A1 * A1, kc = ci * A1 + ci;
         const int wide = cg_use_wide();
         if (ci + 2 > A1)
             return 2;
+        const int kin10 = nk == 10 && ks == 10 && B == NULL && !fab;
+        if (cg_sorted && skey != NULL && (inter || kin10))
+            return cg_poly_sorted(n, x, v, mass, dz, gmin, gh, ih, G, ci, cf, tb, A1, inter,
+                                  wide, B, zero_b, M, mw, used, skey, sord, stt, scnt);
         for (int k = 0; k < n; k++) {
             const double z = x[3 * k + dz], mk = mass[k];
             const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
-            double t = (z - gmin) * ih;
-            int g, key;
-            if (t >= ci + 2.0 && t < G - ci - 3.0) {
-                /* reach within the grid: no clamping */
-                const int gi = (int)t;
-                const double fr = t - gi;
-                g = gi + 1;
-                key = g * A1A1 + kc + (fr < cf) * A1 + (fr + cf >= 1.0);
-            } else {
-                if (t != t)
-                    return 2;
-                /* far outside the grid every index is clamped anyway */
-                t = t < -tb ? -tb : (t > tb ? tb : t);
-                const double ft = floor(t);
-                const double fr = t - ft;
-                const int g1 = (int)ft + 1;
-                g = g1 < 0 ? 0 : (g1 > G ? G : g1);
-                int lo = g1 - ci - (fr < cf);
-                int hi = g1 + ci + (fr + cf >= 1.0);
-                lo = lo < 0 ? 0 : (lo > G ? G : lo);
-                hi = hi < 0 ? 0 : (hi > G ? G : hi);
-                if ((unsigned)(g - lo) >= (unsigned)A1 || (unsigned)(hi - g) >= (unsigned)A1)
-                    return 2;
-                key = (g * A1 + (g - lo)) * A1 + (hi - g);
-            }
+            int key;
+            double tt;
+            if (cg_poly_key(z, gmin, gh, ih, G, ci, cf, tb, A1, &key, &tt))
+                return 2;
             used[key] = 1;
             double *__restrict row = M + (Py_ssize_t)key * mw;
-            const double tt = z - (gmin + g * gh);
             double tp[6];
             tp[0] = 1.0;
             tp[1] = tt;
@@ -1683,8 +1883,9 @@ cdef extern from * nogil:
                           const double* mass, int dz, double gmin, double gh, double ih, int G,
                           double c, int A1, int nk, double* B, int bstride, int boff,
                           int zero_b, double* M, int mw, int ks, int kb, int bs, int fab,
-                          unsigned char* used)
+                          unsigned char* used, int* skey, int* sord, double* stt, int* scnt)
     int cg_set_wide(int on)
+    int cg_set_sorted(int on)
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
                      double ctol, double* acc, int* direct)
@@ -1752,6 +1953,10 @@ cdef struct AccState:
     double seconds     # CPU time spent in accumulate (thread CPU clock)
     int* direct        # pair indices scattered directly (|r_z| < ctol), capacity dcap
     int dcap
+    int* skey          # (ncap) the bucket-sorted particle kernel's keys (cg_poly_sorted),
+    int* sord          # (ncap) order,
+    double* stt        # (ncap) z - z_bucket
+    int* scnt          # ((G + 1) A1 A1 + 1) and counters
 
 
 cdef inline double horner5(const double* p, double t) noexcept nogil:
@@ -2020,14 +2225,15 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         if psi and sums:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
                                   <double*>vw.psum, vw.pw, 0, 1, s.M, mw, s.ks, s.kb, s.bs,
-                                  1 if fab else 0, s.used)
+                                  1 if fab else 0, s.used, s.skey, s.sord, s.stt, s.scnt)
         elif psi:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
                                   acc, bstride, boff, 1, s.M, mw, s.ks, s.kb, s.bs, 0,
-                                  s.used)
+                                  s.used, s.skey, s.sord, s.stt, s.scnt)
         else:
             k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  NULL, 0, 0, 0, s.M, mw, s.ks, s.kb, s.bs, 0, s.used)
+                                  NULL, 0, 0, 0, s.M, mw, s.ks, s.kb, s.bs, 0, s.used,
+                                  s.skey, s.sord, s.stt, s.scnt)
         if k:
             s.error = k
             return 0
@@ -2268,6 +2474,13 @@ cdef inline void outer_fr(const double* f, double r0, double r1, double r2,
     pydpm_outer_fr(T, f[0], f[1], f[2], r0, r1, r2)
 
 
+def set_sorted(bint on):
+    """Use the bucket-sorted form of the polynomial particle kernel (the default: each bucket's
+    moments summed in registers over its particles) or the per-particle one (``on`` False:
+    tests compare the two). Returns whether it was in use before."""
+    return bool(cg_set_sorted(1 if on else 0))
+
+
 def set_wide(bint on):
     """Use the AVX-512 form of the interleaved particle kernel where the machine has AVX-512
     (the default), or the AVX2/SSE2 one (``on`` False: tests compare the two). Returns whether
@@ -2291,7 +2504,7 @@ cdef class Accumulator:
     since the last call.
     """
     cdef AccState s
-    cdef object _mass, _acc, _gidx, _W, _M, _used
+    cdef object _mass, _acc, _gidx, _W, _M, _used, _skey, _sord, _stt, _scnt
     cdef public long long every, last_step
     cdef public bint needs_contacts
     cdef public bint use_pair_sums     # offer pair_sums to the engine (False: light records)
@@ -2368,10 +2581,13 @@ cdef class Accumulator:
         nbk = (G + 1) * self.s.A1 * self.s.A1 if ftype != GAUSS else 1
         self._M = np.zeros((nbk, self.s.mw))
         self._used = np.zeros(nbk, np.uint8)
+        self._scnt = np.zeros(nbk + 1, np.int32)
         cdef double[:, ::1] Mv = self._M
         cdef unsigned char[::1] uv = self._used
+        cdef int[::1] cv = self._scnt
         self.s.M = &Mv[0, 0]
         self.s.used = &uv[0]
+        self.s.scnt = &cv[0]
         self.s.count = 0
         self.s.tsum = 0.0
         self.s.error = 0
@@ -2380,6 +2596,9 @@ cdef class Accumulator:
         self.s.mass = NULL
         self.s.acc = NULL
         self.s.gidx = NULL
+        self.s.skey = NULL
+        self.s.sord = NULL
+        self.s.stt = NULL
 
     def __dealloc__(self):
         if self.s.direct != NULL:
@@ -2395,6 +2614,7 @@ cdef class Accumulator:
         cdef const double[::1] mv = mass
         cdef double[:, ::1] av
         cdef int[::1] gv
+        cdef double[::1] tv
         if mv.shape[0] < n:
             raise ValueError("mass must hold at least n values")
         self._mass = mass
@@ -2403,10 +2623,19 @@ cdef class Accumulator:
             cap = max(n + n // 4, 16)
             self._acc = np.zeros((cap, NA))
             self._gidx = np.zeros(cap, np.int32)
+            self._skey = np.zeros(cap, np.int32)
+            self._sord = np.zeros(cap, np.int32)
+            self._stt = np.zeros(cap)
             av = self._acc
             gv = self._gidx
             self.s.acc = &av[0, 0]
             self.s.gidx = &gv[0]
+            gv = self._skey
+            self.s.skey = &gv[0]
+            gv = self._sord
+            self.s.sord = &gv[0]
+            tv = self._stt
+            self.s.stt = &tv[0]
             self.s.ncap = cap
         if n > self.s.ncap:
             raise ValueError("bind: capacity")
