@@ -22,6 +22,8 @@ extensions = [
     Extension(
         "pydpm._ext." + os.path.splitext(os.path.basename(src))[0],
         [src],
+        # the C headers the kernels include (a changed header rebuilds them)
+        depends=sorted(glob.glob("pydpm/_ext/*.h")),
         extra_compile_args=cflags + omp,
         extra_link_args=omp,
     )

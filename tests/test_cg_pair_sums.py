@@ -242,3 +242,47 @@ def test_bucket_sorted_and_per_particle_forms_of_the_particle_kernel_agree(field
         assert np.abs(a - ref[name]).max() <= 1e-12 * scale, name
     assert np.abs(out[True].density).max() > 0
     assert np.abs(out[True].kinetic_stress).max() > 0
+
+
+def closed_box(n=150, seed=7):
+    """n beads dropped into a closed box (no periodic axis) under gravity tilted towards the
+    x = 0 and y = 0 walls: contacts at every orientation, resolvable along any axis."""
+    species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
+                                  tangential=laws.SlidingFriction())
+    g = species.add("g", density=2000.0)
+    species["g", "g"] = laws.LinearViscoelastic.from_collision(
+        tc=2e-3, e=0.1, mass=g.mass(1e-3)) | {"mu": 0.5}
+    B = 0.012
+    sim = pydpm.Simulation(species, domain=((0, 0, 0), (B, B, 0.03)), seed=seed, skin=3e-4,
+                           gravity=(-4.0, -3.0, -9.81))
+    sim.add_walls(pydpm.box_walls((0, 0, 0), (B, B, 0.03), species="g"))
+    rng = np.random.default_rng(seed)
+    gx = np.arange(1.2e-3, B - 1e-3, 2.3e-3)
+    pos = np.array([(a, b, c) for c in np.arange(1.2e-3, 0.03, 2.3e-3) for b in gx
+                    for a in gx])[:n]
+    sim.particles.add_many(pos, rng.uniform(0.8e-3, 1e-3, len(pos)), species="g")
+    sim.run(time=0.04, progress=False)
+    return sim, B
+
+
+@pytest.mark.parametrize("axis", ["X", "Y", "Z"])
+def test_pair_sums_along_each_axis_equal_post_processing(axis):
+    # the pair loop's pair sums for a resolved x or y axis (pairs_fast's generic version with
+    # the axis read per pair) and z (its version with the axis as a constant), each against
+    # post-processing of every step's records
+    (a, B), (b, _) = closed_box(), closed_box()
+    grid = cg.Grid(axis, domain=(np.zeros(3), np.array([B, B, 0.03])), n=40)
+    t_min = a.time + 0.5 * a.dt
+    comp = cg.RuntimeCG(grid, cg.Lucy(1.5e-3), average="time", t_min=t_min, fields=FIELDS)
+    post = PostEachStep(comp.cg_for(b), 1, t_min)
+    a.writers[:] = [comp]
+    b.writers[:] = [post]
+    p0 = a.engine.psum_passes
+    a.run(steps=10, progress=False)
+    b.run(steps=10, progress=False)
+    assert comp.compiled is not None and comp.compiled.pair_sums is not None
+    assert comp.compiled.pair_sums[0] == "XYZ".index(axis)
+    assert a.engine.psum_passes - p0 == comp.count
+    assert comp.average.meta["averaged"] == post.count >= 10
+    compare(comp.average, post.mean(), 1e-12)
+    assert np.abs(comp.average.contact_stress).max() > 0

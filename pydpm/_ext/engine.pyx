@@ -2102,7 +2102,10 @@ cdef class Engine:
             fast = self.fast_path and fast_ok(&c)
             if fast:
                 self.fast_passes += 1
-                if c.psum != NULL:
+                if c.psum != NULL and c.psum_dz == 2 and c.pw == 10:
+                    nfar = pairs_fast(&c, f, t, 0, P, <int>0)
+                    psum_force_column(&c, n, f)
+                elif c.psum != NULL:
                     nfar = pairs_fast(&c, f, t, 0, P, <short>0)
                     psum_force_column(&c, n, f)
                 else:
@@ -2207,9 +2210,11 @@ cdef class Engine:
                 k1 = (P * (ch + 1)) // FAST_CHUNKS
                 if ch == 0:
                     # (pair sums are serial only: _forces turns them into light records on
-                    # threads; the branch is a second call site of the short version, which
-                    # keeps GCC from inlining it into _forces)
-                    if cc[ch].psum != NULL:
+                    # threads; the branch is a second call site of the versions with them,
+                    # which keeps GCC from inlining them into _forces)
+                    if cc[ch].psum != NULL and cc[ch].psum_dz == 2 and cc[ch].pw == 10:
+                        nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <int>0)
+                    elif cc[ch].psum != NULL:
                         nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <short>0)
                     else:
                         nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <char>0)
@@ -2652,15 +2657,18 @@ cdef extern from *:
 
 
 cdef inline void psum_pair(Ctx* c, Py_ssize_t i, Py_ssize_t j, double f0, double f1, double f2,
-                           double r0, double r1, double r2) noexcept nogil:
+                           double r0, double r1, double r2, int sdz, int spw) noexcept nogil:
     # the per-particle pair sums of cg_hook.pxd (CG_REC_PSUM): force f on i, branch r = x_i - x_j;
     # rows of pw (10: the contact sums and a zero pad; 18: also the fabric sums) of psum, i's
     # and j's updated in place (i's row stays in L1 while i repeats: the list is grouped by i).
     # The columns T[3 a + dz] (= -+ f_a, exact for every pair) are filled by psum_force_column
     # after the loop, so a pair costs six products (pairsum.h pydpm_psum_pair6). c's fields
-    # are read once, before the stores (after which they would be re-read).
+    # are read once, before the stores (after which they would be re-read). sdz, spw: the
+    # axis and row width as constants (pairs_fast's int version), or -1 (read from c).
     cdef double* psum = c.psum
-    cdef int pw = c.pw, dz = c.psum_dz, a
+    cdef int pw = c.pw if spw < 0 else spw
+    cdef int dz = c.psum_dz if sdz < 0 else sdz
+    cdef int a
     cdef double tol = c.psum_tol
     cdef double* b
     if pw == 18:
@@ -2693,7 +2701,7 @@ cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexce
 
 cdef inline void fast_records(Ctx* c, bint lit, bint sums, Py_ssize_t k, Py_ssize_t i,
                               Py_ssize_t j, double q0, double q1, double q2, double d0,
-                              double d1, double d2) noexcept nogil:
+                              double d1, double d2, int sdz, int spw) noexcept nogil:
     # what the fast pair loop records of an interacting candidate k (force q on i, branch d):
     # the light record (lit) and the per-particle pair sums (sums), cg_hook.pxd
     if lit:
@@ -2702,7 +2710,7 @@ cdef inline void fast_records(Ctx* c, bint lit, bint sums, Py_ssize_t k, Py_ssiz
         c.pfl[3 * k + 1] = q1
         c.pfl[3 * k + 2] = q2
     if sums:
-        psum_pair(c, i, j, q0, q1, q2, d0, d1, d2)
+        psum_pair(c, i, j, q0, q1, q2, d0, d1, d2, sdz, spw)
 
 
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
@@ -2801,10 +2809,12 @@ cdef inline void slide_fast(double* s, double n0, double n1, double n2, double v
 
 
 ctypedef fused sum_mode:
-    # pairs_fast's two compiled versions: without (char) and with (short) the CG pair sums, so
-    # the loop without them carries none of their code
+    # pairs_fast's three compiled versions: without (char) and with (short) the CG pair sums, so
+    # the loop without them carries none of their code; and with them for the common layout
+    # (int: rows of 10, resolved axis z) as constants
     char
     short
+    int
 
 
 cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize_t k1,
@@ -2866,8 +2876,14 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
     cdef double nrm[3]
     cdef double d[3]
     cdef double* hist
+    # the pair sums' layout: read from c per pair (-1), or constants (the int version)
+    cdef int sdz = -1, spw = -1
     if sum_mode is short:
         sums = c.psum != NULL
+    if sum_mode is int:
+        sums = c.psum != NULL
+        sdz = 2
+        spw = 10
     for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
@@ -2926,7 +2942,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
                 fj[a] -= fn * nrm[a]
             if lit or sums:
                 fast_records(c, lit, sums, k, i, j, fn * nrm[0], fn * nrm[1],
-                             fn * nrm[2], d0, d1, d2)
+                             fn * nrm[2], d0, d1, d2, sdz, spw)
             continue
         dist = sqrt(dist2)
         delta = rsum - dist
@@ -3008,7 +3024,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
             fj[1] -= q1
             fj[2] -= q2
             if lit or sums:
-                fast_records(c, lit, sums, k, i, j, q0, q1, q2, d0, d1, d2)
+                fast_records(c, lit, sums, k, i, j, q0, q1, q2, d0, d1, d2, sdz, spw)
             continue
         if pred:
             # laws.pxd normal_force, linear law, a contact whose window meets no edge
@@ -3074,7 +3090,7 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
             fj[1] -= q1
             fj[2] -= q2
         if lit or sums:
-            fast_records(c, lit, sums, k, i, j, q0, q1, q2, d0, d1, d2)
+            fast_records(c, lit, sums, k, i, j, q0, q1, q2, d0, d1, d2, sdz, spw)
     return nfar
 
 
