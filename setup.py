@@ -2,6 +2,7 @@
 
 PYDPM_DEBUG_CYTHON=1 builds with bounds checks, wraparound and initialisation checks on.
 PYDPM_NATIVE=1 adds -march=native (not for wheels that travel).
+PYDPM_MVEC=0 builds the CG kernels without glibc's vector erf (libmvec).
 """
 import glob
 import os
@@ -18,6 +19,34 @@ if NATIVE:
     cflags.append("-march=native")
 omp = ["-fopenmp"] if OPENMP else []
 
+
+def _has_vector_erf():
+    """glibc's libmvec with the vector erf (glibc >= 2.35, x86-64): the CG kernels' Gaussian
+    uses it where present (PYDPM_MVEC=0 turns it off)."""
+    import ctypes
+    import ctypes.util
+    import platform
+    if os.environ.get("PYDPM_MVEC", "1") != "1" or platform.machine() != "x86_64":
+        return False
+    name = ctypes.util.find_library("mvec")
+    if not name:
+        return False
+    try:
+        lib = ctypes.CDLL(name)
+    except OSError:
+        return False
+    return all(hasattr(lib, f) for f in ("_ZGVbN2v_erf", "_ZGVdN4v_erf"))
+
+
+MVEC = _has_vector_erf()
+
+
+def _extra(src):
+    """Per-extension macros and libraries: the CG kernels link libmvec where present."""
+    if os.path.basename(src) == "cg.pyx" and MVEC:
+        return dict(define_macros=[("PYDPM_MVEC", "1")], libraries=["mvec"])
+    return {}
+
 extensions = [
     Extension(
         "pydpm._ext." + os.path.splitext(os.path.basename(src))[0],
@@ -26,6 +55,7 @@ extensions = [
         depends=sorted(glob.glob("pydpm/_ext/*.h")),
         extra_compile_args=cflags + omp,
         extra_link_args=omp,
+        **_extra(src),
     )
     for src in sorted(glob.glob("pydpm/_ext/*.pyx"))
 ]

@@ -36,7 +36,7 @@ def compare(avg, ref, tol):
 
 @pytest.mark.parametrize("fname,fields", [("lucy", "stress"), ("lucy", "all"),
                                           ("linear", "stress"), ("linear", "all"),
-                                          ("gauss", "stress")])
+                                          ("gauss", "stress"), ("gauss", "numbers")])
 @pytest.mark.parametrize("every", [1, 3])
 def test_pair_sums_equal_post_processing_of_each_step(fname, every, fields):
     # two copies of one run (runtime CG does not change the trajectory): the compiled
@@ -46,7 +46,9 @@ def test_pair_sums_equal_post_processing_of_each_step(fname, every, fields):
     f = {"lucy": cg.Lucy(2e-3), "linear": cg.Linear(2e-3), "gauss": cg.Gaussian(0.7e-3)}[fname]
     grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
     t_min = a.time + 0.5 * a.dt
-    kw = {"fields": FIELDS} if fields == "stress" else {}      # all: fabric, numbers too
+    # all: fabric, numbers too; numbers: number density and volume fraction (no fabric)
+    kw = {"stress": {"fields": FIELDS}, "all": {},
+          "numbers": {"fields": FIELDS + ("number_density", "volume_fraction")}}[fields]
     comp = cg.RuntimeCG(grid, f, every_steps=every, average="time", t_min=t_min, **kw)
     post = PostEachStep(comp.cg_for(b), every, t_min)
     a.writers[:] = [comp]

@@ -1825,6 +1825,126 @@ cdef extern from *:
         }
     }
 
+    /* y[k] = erf(x[k]), k < m: glibc's vector erf (libmvec, 4 lanes with AVX2, else 2) where
+       the build found it (PYDPM_MVEC), else the scalar one */
+    #if defined(PYDPM_MVEC) && defined(__x86_64__) && defined(__GNUC__)
+    #include <immintrin.h>
+    extern __m128d _ZGVbN2v_erf(__m128d);
+    extern __m256d _ZGVdN4v_erf(__m256d);
+    __attribute__((target("avx2"))) static void cg_erf_avx2(const double *x, double *y, int m)
+    {
+        int k = 0;
+        for (; k + 4 <= m; k += 4)
+            _mm256_storeu_pd(y + k, _ZGVdN4v_erf(_mm256_loadu_pd(x + k)));
+        if (k < m) {
+            double a[4] = {0.0, 0.0, 0.0, 0.0}, b[4];
+            for (int j = k; j < m; j++)
+                a[j - k] = x[j];
+            _mm256_storeu_pd(b, _ZGVdN4v_erf(_mm256_loadu_pd(a)));
+            for (int j = k; j < m; j++)
+                y[j] = b[j - k];
+        }
+    }
+    static void cg_erf_sse(const double *x, double *y, int m)
+    {
+        int k = 0;
+        for (; k + 2 <= m; k += 2)
+            _mm_storeu_pd(y + k, _ZGVbN2v_erf(_mm_loadu_pd(x + k)));
+        if (k < m) {
+            double b[2];
+            _mm_storeu_pd(b, _ZGVbN2v_erf(_mm_set_pd(0.0, x[k])));
+            y[k] = b[0];
+        }
+    }
+    static int cg_erf_wide = -1;
+    static void cg_erf_many(const double *x, double *y, int m)
+    {
+        if (cg_erf_wide < 0) {
+            __builtin_cpu_init();
+            cg_erf_wide = __builtin_cpu_supports("avx2") != 0;
+        }
+        if (cg_erf_wide)
+            cg_erf_avx2(x, y, m);
+        else
+            cg_erf_sse(x, y, m);
+    }
+    #define CG_MVEC 1
+    #else
+    static void cg_erf_many(const double *x, double *y, int m)
+    {
+        for (int k = 0; k < m; k++)
+            y[k] = erf(x[k]);
+    }
+    #define CG_MVEC 0
+    #endif
+
+    /* The Gaussian's particle part with the engine's pair sums (contact stress, no fabric;
+       nk <= 12): cg_gauss_particles' phi-weighted values, and the pair-sum row B (9 values,
+       rows of pw, cleared as read) times the non-compact Phi = norm (half +- gc erf(|u| sq))
+       on the points in reach, into W's columns acs..; the saturated Phi above reach is left
+       to the caller through sat ((G + 1) x 9: the sums by first point beyond reach). */
+    #define CG_GPTS 64
+    CG_CLONES
+    static void cg_gauss_sums_particles(int n, const double *__restrict x,
+                                        const double *__restrict v, const double *__restrict r,
+                                        const double *__restrict mass, int dz, double gmin,
+                                        double gh, double ih, int G, double c, double aa,
+                                        double norm, int nk, double *__restrict W, int nw,
+                                        int acs, double *__restrict B, int pw, double half,
+                                        double gc, double sq, double *__restrict sat)
+    {
+        const double qq = exp(-2.0 * aa * gh * gh);
+        double ua[CG_GPTS], ea[CG_GPTS];
+        for (int k = 0; k < n; k++) {
+            const double z = x[3 * k + dz];
+            double vals[12], bv[10];
+            cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k], vals);
+            double *__restrict b = B + (Py_ssize_t)pw * k;
+            for (int m = 0; m < 9; m++)
+                bv[m] = b[m];
+            bv[9] = 0.0;
+            for (int m = 0; m < pw; m++)
+                b[m] = 0.0;
+            double s = (z - c - gmin) * ih;
+            int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
+            while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
+                i0--;
+            while (i0 < G && gmin + i0 * gh - z <= -c)
+                i0++;
+            int i1 = i0;
+            while (i1 < G && gmin + i1 * gh - z < c)
+                i1++;
+            for (int m = 0; m < 9; m++)
+                sat[9 * i1 + m] += bv[m];
+            if (i1 <= i0)
+                continue;
+            const int np = i1 - i0;
+            if (np <= CG_GPTS) {
+                for (int g = i0; g < i1; g++)
+                    ua[g - i0] = fabs(gmin + g * gh - z) * sq;
+                cg_erf_many(ua, ea, np);
+            }
+            const double u0 = gmin + i0 * gh - z;
+            double E = exp(-aa * u0 * u0);
+            double R = exp(-aa * (2.0 * u0 * gh + gh * gh));
+            double qk = qq;
+            for (int g = i0; g < i1; g++) {
+                const double wgt = norm * E;
+                E *= R;
+                R *= qk;
+                double *__restrict row = W + (Py_ssize_t)g * nw;
+                if (nk == 10)
+                    cg_axpy10(row, wgt, vals);
+                else
+                    cg_axpyn(row, wgt, vals, nk);
+                const double u = gmin + g * gh - z;
+                const double e = np <= CG_GPTS ? ea[g - i0] : erf(fabs(u) * sq);
+                const double ps = gc * e;
+                cg_axpy10(row + acs, u >= 0.0 ? norm * (half + ps) : norm * (half - ps), bv);
+            }
+        }
+    }
+
     static inline double cg_min_image(double d, double L)
     {
         if (L > 0.0 && (d > 0.5 * L || d < -0.5 * L))
@@ -1879,6 +1999,12 @@ cdef extern from * nogil:
     void cg_gauss_particles(int n, const double* x, const double* v, const double* r,
                             const double* mass, int dz, double gmin, double gh, double ih, int G,
                             double c, double aa, double norm, int nk, double* W, int nw)
+    void cg_gauss_sums_particles(int n, const double* x, const double* v, const double* r,
+                                 const double* mass, int dz, double gmin, double gh, double ih,
+                                 int G, double c, double aa, double norm, int nk, double* W,
+                                 int nw, int acs, double* B, int pw, double half, double gc,
+                                 double sq, double* sat)
+    int CG_MVEC
     int cg_poly_particles(int n, const double* x, const double* v, const double* r,
                           const double* mass, int dz, double gmin, double gh, double ih, int G,
                           double c, int A1, int nk, double* B, int bstride, int boff,
@@ -2249,6 +2375,12 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         if sat == NULL:
             s.error = 3
             return 0
+        if ft == GAUSS and nk <= AC_VOL + 1:
+            # in C (cg_gauss_sums_particles: libmvec's vector erf where the build found it)
+            cg_gauss_sums_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm,
+                                    nk, W, NW, AC_CS, <double*>vw.psum, vw.pw, half, gc, sq,
+                                    sat)
+            n = 0                       # the particle loop below has nothing left to do
     for k in range(n):
         z = x[3 * k + dz]
         mk = s.mass[k]
