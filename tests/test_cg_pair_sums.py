@@ -190,6 +190,22 @@ def test_two_accumulators_that_could_read_the_sums_agree():
     assert np.abs(a.average.contact_stress).max() > 0
 
 
+def averages_per_form(select, forms, fields):
+    """The falling scene's runtime CG (Lucy, Z grid, time-averaged over 6 steps and the first
+    state), once per kernel form (select(form) chooses it)."""
+    out = {}
+    for form in forms:
+        select(form)
+        sim = falling()
+        grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+        w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=fields)
+        sim.writers[:] = [w]
+        sim.run(steps=6, progress=False)
+        assert w.count == 7
+        out[form] = w.average
+    return out
+
+
 def test_avx512_and_avx2_forms_of_the_particle_kernel_agree():
     # the interleaved particle kernel has an AVX-512 form (8 + 8 + 4 lanes), used where the
     # machine has AVX-512, and the AVX2/SSE2 one (4 x 5); both sum the same products in the
@@ -198,17 +214,8 @@ def test_avx512_and_avx2_forms_of_the_particle_kernel_agree():
     _cg.set_wide(True)
     if not _cg.set_wide(True):
         pytest.skip("this machine has no AVX-512: the kernel has one form here")
-    out = {}
     try:
-        for wide in (True, False):
-            _cg.set_wide(wide)
-            sim = falling()
-            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
-            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
-            sim.writers[:] = [w]
-            sim.run(steps=6, progress=False)
-            assert w.count == 7
-            out[wide] = w.average
+        out = averages_per_form(_cg.set_wide, (True, False), FIELDS)
     finally:
         _cg.set_wide(True)
     compare(out[True], out[False].data, 1e-13)
@@ -224,17 +231,8 @@ def test_bucket_sorted_and_per_particle_forms_of_the_particle_kernel_agree(field
     # with each form: the fields agree to round-off, in both the AVX-512 and the AVX2 form
     from pydpm._ext import cg as _cg
     had_wide = _cg.set_wide(wide)
-    out = {}
     try:
-        for sorted_ in (True, False):
-            _cg.set_sorted(sorted_)
-            sim = falling()
-            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
-            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=fields)
-            sim.writers[:] = [w]
-            sim.run(steps=6, progress=False)
-            assert w.count == 7
-            out[sorted_] = w.average
+        out = averages_per_form(_cg.set_sorted, (True, False), fields)
     finally:
         _cg.set_sorted(True)
         _cg.set_wide(had_wide)

@@ -1484,6 +1484,69 @@ cdef extern from *:
         return had;
     }
 
+    /* the interleaved rows' value vectors of one particle (10 values, its 9 pair sums from row
+       b of 10, the zero pad), in 8 + 8 + 4 lanes (AVX-512) or 4 x 5; the row cleared if
+       zero_b */
+    static inline __attribute__((always_inline)) void cg_inter_v8(
+        double mk, double p0, double p1, double p2, double v0, double v1, double v2,
+        double *__restrict b, int zero_b, cg_v8 *V0, cg_v8 *V1, cg_v4 *V2)
+    {
+        *V0 = (cg_v8){mk, p0, p1, p2, p0 * v0, p0 * v1, p0 * v2, p1 * v1};
+        *V1 = (cg_v8){p1 * v2, p2 * v2, b[0], b[1], b[2], b[3], b[4], b[5]};
+        *V2 = cg_ld4(b + 6);      /* b[9]: the zero pad */
+        if (zero_b) {
+            const cg_v8 z8 = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            const cg_v2 z2 = {0.0, 0.0};
+            cg_st8(b, z8);
+            cg_st2(b + 8, z2);
+        }
+    }
+    static inline __attribute__((always_inline)) void cg_inter_v4(
+        double mk, double p0, double p1, double p2, double v0, double v1, double v2,
+        double *__restrict b, int zero_b, cg_v4 *V0, cg_v4 *V1, cg_v4 *V2, cg_v4 *V3,
+        cg_v4 *V4)
+    {
+        *V0 = (cg_v4){mk, p0, p1, p2};
+        *V1 = (cg_v4){p0 * v0, p0 * v1, p0 * v2, p1 * v1};
+        *V2 = (cg_v4){p1 * v2, p2 * v2, b[0], b[1]};
+        *V3 = cg_ld4(b + 2);
+        *V4 = cg_ld4(b + 6);      /* b[9]: the zero pad */
+        if (zero_b) {
+            const cg_v4 z4 = {0.0, 0.0, 0.0, 0.0};
+            const cg_v2 z2 = {0.0, 0.0};
+            cg_st4(b, z4);
+            cg_st4(b + 4, z4);
+            cg_st2(b + 8, z2);
+        }
+    }
+
+    /* particle s of the sorted order: t, mass, velocity, momentum and (hasb) its pair-sum
+       row of 10, with the rows of the particle CG_PF places on prefetched */
+    typedef struct { double tt, mk, v0, v1, v2, p0, p1, p2; double *b; } cg_pv;
+    static inline __attribute__((always_inline)) cg_pv cg_sorted_get(
+        int s, int n, const int *__restrict sord, double *__restrict B, const int hasb,
+        const double *__restrict v, const double *__restrict mass, const double *__restrict stt)
+    {
+        const int k = sord[s];
+        if (hasb && s + CG_PF < n) {
+            const int kp = sord[s + CG_PF];
+            __builtin_prefetch(B + (Py_ssize_t)10 * kp, 1);
+            __builtin_prefetch(B + (Py_ssize_t)10 * kp + 8, 1);
+            __builtin_prefetch(v + 3 * kp);
+        }
+        cg_pv P;
+        P.tt = stt[k];
+        P.mk = mass[k];
+        P.v0 = v[3 * k];
+        P.v1 = v[3 * k + 1];
+        P.v2 = v[3 * k + 2];
+        P.p0 = P.mk * P.v0;
+        P.p1 = P.mk * P.v1;
+        P.p2 = P.mk * P.v2;
+        P.b = hasb ? B + (Py_ssize_t)10 * k : NULL;
+        return P;
+    }
+
     /* The bucket-sorted form of cg_poly_particles for its two common layouts: the interleaved
        rows (inter: 10 values and 9 contact sums, 6 powers) and the kinetic rows (10 values, 5
        powers, no contact sums). The particles are counting-sorted by bucket key (skey, stt:
@@ -1528,27 +1591,13 @@ cdef extern from *:
                     a2[q] = (cg_v4){0.0, 0.0, 0.0, 0.0};
                 }
                 for (int s = p; s < e; s++) {
-                    const int k = sord[s];
-                    if (s + CG_PF < n) {
-                        /* the rows of the particles a few places on, in sorted order */
-                        const int kp = sord[s + CG_PF];
-                        __builtin_prefetch(B + (Py_ssize_t)10 * kp, 1);
-                        __builtin_prefetch(B + (Py_ssize_t)10 * kp + 8, 1);
-                        __builtin_prefetch(v + 3 * kp);
-                    }
-                    const double tt = stt[k], mk = mass[k];
-                    const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
-                    const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
-                    double *__restrict b = B + (Py_ssize_t)10 * k;
-                    const cg_v8 V0 = {mk, p0, p1, p2, p0 * v0, p0 * v1, p0 * v2, p1 * v1};
-                    const cg_v8 V1 = {p1 * v2, p2 * v2, b[0], b[1], b[2], b[3], b[4], b[5]};
-                    const cg_v4 V2 = cg_ld4(b + 6);      /* b[9]: the zero pad */
-                    if (zero_b) {
-                        const cg_v8 z8 = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-                        const cg_v2 z2 = {0.0, 0.0};
-                        cg_st8(b, z8);
-                        cg_st2(b + 8, z2);
-                    }
+                    const cg_pv P = cg_sorted_get(s, n, sord, B, 1, v, mass, stt);
+                    const double tt = P.tt, mk = P.mk, v0 = P.v0, v1 = P.v1, v2 = P.v2;
+                    const double p0 = P.p0, p1 = P.p1, p2 = P.p2;
+                    double *__restrict b = P.b;
+                    cg_v8 V0, V1;
+                    cg_v4 V2;
+                    cg_inter_v8(mk, p0, p1, p2, v0, v1, v2, b, zero_b, &V0, &V1, &V2);
                     const double t2 = tt * tt;
                     const double tp[6] = {1.0, tt, t2, t2 * tt, t2 * t2, t2 * t2 * tt};
                     for (int q = 0; q < 6; q++) {
@@ -1572,30 +1621,13 @@ cdef extern from *:
                     for (int m = 0; m < 5; m++)
                         a[q][m] = (cg_v4){0.0, 0.0, 0.0, 0.0};
                 for (int s = p; s < e; s++) {
-                    const int k = sord[s];
-                    if (s + CG_PF < n) {
-                        /* the rows of the particles a few places on, in sorted order */
-                        const int kp = sord[s + CG_PF];
-                        __builtin_prefetch(B + (Py_ssize_t)10 * kp, 1);
-                        __builtin_prefetch(B + (Py_ssize_t)10 * kp + 8, 1);
-                        __builtin_prefetch(v + 3 * kp);
-                    }
-                    const double tt = stt[k], mk = mass[k];
-                    const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
-                    const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
-                    double *__restrict b = B + (Py_ssize_t)10 * k;
-                    const cg_v4 V0 = {mk, p0, p1, p2};
-                    const cg_v4 V1 = {p0 * v0, p0 * v1, p0 * v2, p1 * v1};
-                    const cg_v4 V2 = {p1 * v2, p2 * v2, b[0], b[1]};
-                    const cg_v4 V3 = cg_ld4(b + 2);
-                    const cg_v4 V4 = cg_ld4(b + 6);      /* b[9]: the zero pad */
-                    if (zero_b) {
-                        const cg_v4 z4 = {0.0, 0.0, 0.0, 0.0};
-                        const cg_v2 z2 = {0.0, 0.0};
-                        cg_st4(b, z4);
-                        cg_st4(b + 4, z4);
-                        cg_st2(b + 8, z2);
-                    }
+                    const cg_pv P = cg_sorted_get(s, n, sord, B, 1, v, mass, stt);
+                    const double tt = P.tt, mk = P.mk, v0 = P.v0, v1 = P.v1, v2 = P.v2;
+                    const double p0 = P.p0, p1 = P.p1, p2 = P.p2;
+                    double *__restrict b = P.b;
+                    cg_v4 V0, V1, V2, V3, V4;
+                    cg_inter_v4(mk, p0, p1, p2, v0, v1, v2, b, zero_b, &V0, &V1, &V2, &V3,
+                                &V4);
                     const double t2 = tt * tt;
                     const double tp[6] = {1.0, tt, t2, t2 * tt, t2 * t2, t2 * t2 * tt};
                     for (int q = 0; q < 6; q++) {
@@ -1623,10 +1655,9 @@ cdef extern from *:
                     a2[q] = (cg_v2){0.0, 0.0};
                 }
                 for (int s = p; s < e; s++) {
-                    const int k = sord[s];
-                    const double tt = stt[k], mk = mass[k];
-                    const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
-                    const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
+                    const cg_pv P = cg_sorted_get(s, n, sord, NULL, 0, v, mass, stt);
+                    const double tt = P.tt, mk = P.mk, v0 = P.v0, v1 = P.v1, v2 = P.v2;
+                    const double p0 = P.p0, p1 = P.p1, p2 = P.p2;
                     const cg_v4 V0 = {mk, p0, p1, p2};
                     const cg_v4 V1 = {p0 * v0, p0 * v1, p0 * v2, p1 * v1};
                     const cg_v2 V2 = {p1 * v2, p2 * v2};
@@ -1706,15 +1737,9 @@ cdef extern from *:
                 double *__restrict b = B + (Py_ssize_t)bstride * k + boff;
                 const double p0 = mk * v0, p1 = mk * v1, p2 = mk * v2;
                 if (wide) {
-                    const cg_v8 V0 = {mk, p0, p1, p2, p0 * v0, p0 * v1, p0 * v2, p1 * v1};
-                    const cg_v8 V1 = {p1 * v2, p2 * v2, b[0], b[1], b[2], b[3], b[4], b[5]};
-                    const cg_v4 V2 = cg_ld4(b + 6);      /* b[9]: the zero pad */
-                    if (zero_b) {
-                        const cg_v8 z8 = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-                        const cg_v2 z2 = {0.0, 0.0};
-                        cg_st8(b, z8);
-                        cg_st2(b + 8, z2);
-                    }
+                    cg_v8 V0, V1;
+                    cg_v4 V2;
+                    cg_inter_v8(mk, p0, p1, p2, v0, v1, v2, b, zero_b, &V0, &V1, &V2);
                     for (int q = 0; q < 6; q++) {
                         const double p = tp[q];
                         const cg_v8 P = {p, p, p, p, p, p, p, p};
@@ -1726,18 +1751,8 @@ cdef extern from *:
                     }
                     continue;
                 }
-                const cg_v4 V0 = {mk, p0, p1, p2};
-                const cg_v4 V1 = {p0 * v0, p0 * v1, p0 * v2, p1 * v1};
-                const cg_v4 V2 = {p1 * v2, p2 * v2, b[0], b[1]};
-                const cg_v4 V3 = cg_ld4(b + 2);
-                const cg_v4 V4 = cg_ld4(b + 6);      /* b[9]: the zero pad */
-                if (zero_b) {
-                    const cg_v4 z4 = {0.0, 0.0, 0.0, 0.0};
-                    const cg_v2 z2 = {0.0, 0.0};
-                    cg_st4(b, z4);
-                    cg_st4(b + 4, z4);
-                    cg_st2(b + 8, z2);
-                }
+                cg_v4 V0, V1, V2, V3, V4;
+                cg_inter_v4(mk, p0, p1, p2, v0, v1, v2, b, zero_b, &V0, &V1, &V2, &V3, &V4);
                 for (int q = 0; q < 6; q++) {
                     const double p = tp[q];
                     const cg_v4 P = {p, p, p, p};
