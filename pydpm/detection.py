@@ -404,8 +404,13 @@ class _Grid:
                 self.org[l, a] = bounds[0, a]
                 self.w[l, a] = hh
 
-    def pairs(self, bottom_up=False, buffer=None):
+    def pairs(self, bottom_up=False, buffer=None, threads=0, buffers=None):
         st = self.state
+        if threads > 0:
+            return _k.grid_pairs_threaded(self.sx, self.sidx, self.cstart, self.lp0, self.cell0,
+                                          self.nc, self.org, self.w, self.maxr, st.length,
+                                          st.periodic_u8, st.dim, int(bool(bottom_up)),
+                                          int(threads), buffers or _k.PairBuffers())
         return _k.grid_pairs(self.sx, self.sidx, self.cstart, self.lp0, self.cell0, self.nc,
                              self.org, self.w, self.maxr, st.length, st.periodic_u8, st.dim,
                              int(bool(bottom_up)), buffer)
@@ -439,6 +444,21 @@ class _GridDetector:
         self._state = None
         self._grid = None
         self._buffer = None
+        self._buffers = None
+        self._threads = 0
+
+    @property
+    def threads(self):
+        """0 (default): serial search. k >= 1: OpenMP with k threads; the pair list is the
+        same (same pairs, same order) for every value. The engine sets it to its own thread
+        count (`Simulation(threads=k)`)."""
+        return self._threads
+
+    @threads.setter
+    def threads(self, k):
+        if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 0:
+            raise ConfigurationError(f"threads must be an int >= 0, got {k!r}")
+        self._threads = int(k)
 
     # subclasses: _sizes(state) -> (sizes, reason)
 
@@ -462,6 +482,13 @@ class _GridDetector:
     def pairs(self):
         """All pairs among the built and inserted particles: (i, j, image)."""
         _check_build_called(self)
+        if self._threads > 0:
+            if self._buffers is None:
+                self._buffers = _k.PairBuffers()
+            out = ([self._grid.pairs(self.search == "bottom_up", threads=self._threads,
+                                     buffers=self._buffers)]
+                   if self._grid is not None else [])
+            return _concat(out + self._inserted)
         if self._buffer is None:
             self._buffer = _k.PairBuffer(4 * self._state.n)
         out = ([self._grid.pairs(self.search == "bottom_up", self._buffer)]

@@ -18,6 +18,7 @@
 from libc.math cimport floor
 from libc.stdlib cimport malloc, realloc, free
 from libc.string cimport memcpy
+from cython.parallel cimport prange
 
 import numpy as np
 
@@ -301,51 +302,61 @@ cdef void own_level(int lev, const double* sx, const int* sidx, const long long*
     # neighbour cells: (+1,0,0), the row (-1..1, +1, 0) and, in 3D, the rows (-1..1, -1..1, +1).
     # Adjacent cells need no nearest-image test when an axis has >= 3 cells: a separation
     # below the cell width cannot come from the other image (box >= 3 cells).
+    own_rows(lev, 0, nc[3 * lev + 1] * nc[3 * lev + 2], sx, sidx, cstart, cell0, nc, mode, dim,
+             bx, b)
+
+
+cdef void own_rows(int lev, Py_ssize_t r0, Py_ssize_t r1, const double* sx, const int* sidx,
+                   const long long* cstart, const long long* cell0, const long long* nc,
+                   const int* mode, int dim, const Box* bx, PairBuf* b) noexcept nogil:
+    # own_level for the rows r0 <= cz * ny + cy < r1 of cells along x (in the same order:
+    # the rows' pairs in turn are the whole level's)
     cdef Py_ssize_t nx = nc[3 * lev], ny = nc[3 * lev + 1], nz = nc[3 * lev + 2]
     cdef int mx = mode[3 * lev], my = mode[3 * lev + 1], mz = mode[3 * lev + 2]
     cdef Py_ssize_t base = cell0[lev]
-    cdef Py_ssize_t cx, cy, cz, c, a0, a1, k, ty, tz, row, t1
+    cdef Py_ssize_t cx, cy, cz, c, a0, a1, k, ty, tz, row, t1, rr
     cdef Py_ssize_t sxg[6]
     cdef int nsx, t, oy, oz, kx, ky, kz
     cdef int ownk = UNKNOWN if (mx == 2 or my == 2 or mz == 2) else 0
-    for cz in range(nz):
-        for cy in range(ny):
-            row = base + (cz * ny + cy) * nx
-            for cx in range(nx):
-                c = row + cx
-                a0 = cstart[c]
-                a1 = cstart[c + 1]
-                if a0 == a1:
-                    continue
-                # own cell
+    for rr in range(r0, r1):
+        cz = rr // ny
+        cy = rr - cz * ny
+        row = base + rr * nx
+        for cx in range(nx):
+            c = row + cx
+            a0 = cstart[c]
+            a1 = cstart[c + 1]
+            if a0 == a1:
+                continue
+            # own cell
+            for k in range(a0, a1):
+                scan(sx + 4 * k, sidx[k], sx, sidx, k + 1, a1, ownk, ownk, ownk, bx, b)
+            # (+1, 0, 0)
+            t1 = neighbour(cx, 1, nx, mx, &kx)
+            if t1 >= 0:
+                ky = UNKNOWN if my == 2 else 0
+                kz = UNKNOWN if mz == 2 else 0
                 for k in range(a0, a1):
-                    scan(sx + 4 * k, sidx[k], sx, sidx, k + 1, a1, ownk, ownk, ownk, bx, b)
-                # (+1, 0, 0)
-                t1 = neighbour(cx, 1, nx, mx, &kx)
-                if t1 >= 0:
-                    ky = UNKNOWN if my == 2 else 0
-                    kz = UNKNOWN if mz == 2 else 0
-                    for k in range(a0, a1):
-                        scan(sx + 4 * k, sidx[k], sx, sidx, cstart[row + t1],
-                             cstart[row + t1 + 1], kx, ky, kz, bx, b)
-                nsx = segments(cx - 1, cx + 1, nx, mx, sxg)
-                # forward rows: (oy, oz) = (1, 0), and in 3D (-1, 1), (0, 1), (1, 1)
-                for oz in range(0, 2 if dim == 3 else 1):
-                    tz = neighbour(cz, oz, nz, mz, &kz)
-                    if tz < 0:
+                    scan(sx + 4 * k, sidx[k], sx, sidx, cstart[row + t1],
+                         cstart[row + t1 + 1], kx, ky, kz, bx, b)
+            nsx = segments(cx - 1, cx + 1, nx, mx, sxg)
+            # forward rows: (oy, oz) = (1, 0), and in 3D (-1, 1), (0, 1), (1, 1)
+            for oz in range(0, 2 if dim == 3 else 1):
+                tz = neighbour(cz, oz, nz, mz, &kz)
+                if tz < 0:
+                    continue
+                for oy in range(-1, 2):
+                    if oz == 0 and oy != 1:
                         continue
-                    for oy in range(-1, 2):
-                        if oz == 0 and oy != 1:
-                            continue
-                        ty = neighbour(cy, oy, ny, my, &ky)
-                        if ty < 0:
-                            continue
-                        t1 = base + (tz * ny + ty) * nx
-                        for t in range(nsx):
-                            for k in range(a0, a1):
-                                scan(sx + 4 * k, sidx[k], sx, sidx, cstart[t1 + sxg[3 * t]],
-                                     cstart[t1 + sxg[3 * t + 1] + 1], <int> sxg[3 * t + 2],
-                                     ky, kz, bx, b)
+                    ty = neighbour(cy, oy, ny, my, &ky)
+                    if ty < 0:
+                        continue
+                    t1 = base + (tz * ny + ty) * nx
+                    for t in range(nsx):
+                        for k in range(a0, a1):
+                            scan(sx + 4 * k, sidx[k], sx, sidx, cstart[t1 + sxg[3 * t]],
+                                 cstart[t1 + sxg[3 * t + 1] + 1], <int> sxg[3 * t + 2],
+                                 ky, kz, bx, b)
 
 
 cdef void box_init(Box* bx, const double* L, const unsigned char* periodic, int dim) noexcept nogil:
@@ -584,6 +595,205 @@ def grid_pairs(const double[:, ::1] sx, const int[::1] sidx, const long long[::1
                                         &cstart[0], &cell0[0], &nc[0, 0], &org[0, 0],
                                         &w[0, 0], &maxr[0], &mode[0, 0], dim, &bx, b)
     return finish_buffer(buffer, b)
+
+
+# --------------------------------------------------------------------------------------------
+# Threaded pair search: the serial search cut into work items (runs of cell rows of a level's
+# own-level sweep, runs of sorted particles of its cross-level queries), each into its own
+# buffer, concatenated in item order. The items follow the serial order, so the pair list is
+# the serial one whatever the thread count and the cuts.
+
+
+cdef struct Item:
+    int kind             # 0: own-level rows [a0, a1) of level lev; 1: cross-level queries of
+    int lev              #    the sorted particles [a0, a1) (all of level lev)
+    Py_ssize_t a0
+    Py_ssize_t a1
+
+
+cdef class PairBuffers:
+    """C pair buffers kept between calls, one per work item of the threaded pair search."""
+    cdef PairBuf* b
+    cdef int nb
+
+    def __cinit__(self):
+        self.b = NULL
+        self.nb = 0
+
+    cdef int reserve(self, int nb) except -1:
+        cdef int k
+        cdef PairBuf* nbp
+        if nb <= self.nb:
+            return 0
+        nbp = <PairBuf*> realloc(self.b, nb * sizeof(PairBuf))
+        if nbp == NULL:
+            raise MemoryError("detection: cannot allocate the pair buffers")
+        self.b = nbp
+        for k in range(self.nb, nb):
+            buf_init(&self.b[k], 1024)
+            if self.b[k].err:
+                buf_free(&self.b[k])
+                self.nb = k
+                raise MemoryError("detection: cannot allocate the pair buffers")
+        self.nb = nb
+        return 0
+
+    def __dealloc__(self):
+        cdef int k
+        for k in range(self.nb):
+            buf_free(&self.b[k])
+        free(self.b)
+
+    @property
+    def buffers(self):
+        """Number of buffers held (the most work items of a call so far)."""
+        return self.nb
+
+
+cdef inline void run_item(const Item* it, int nlev, int bottom_up, const double* sx,
+                          const int* sidx, const long long* cstart, const long long* lp0,
+                          const long long* cell0, const long long* nc, const double* org,
+                          const double* w, const double* maxr, const int* mode, int dim,
+                          const Box* bx, PairBuf* b) noexcept nogil:
+    cdef Py_ssize_t p
+    cdef int k, l = it.lev
+    b.n = 0
+    b.err = 0
+    if it.kind == 0:
+        own_rows(l, it.a0, it.a1, sx, sidx, cstart, cell0, nc, mode, dim, bx, b)
+        return
+    for p in range(it.a0, it.a1):
+        for k in range(nlev):
+            if lp0[k + 1] == lp0[k]:
+                continue
+            if (bottom_up == 0 and k < l) or (bottom_up != 0 and k > l):
+                query_level(sx + 4 * p, sidx[p], sx[4 * p + 3], k, sx, sidx, cstart, cell0,
+                            nc, org, w, maxr, mode, dim, bx, b)
+
+
+def grid_pairs_threaded(const double[:, ::1] sx, const int[::1] sidx,
+                        const long long[::1] cstart, const long long[::1] lp0,
+                        const long long[::1] cell0, const long long[:, ::1] nc,
+                        const double[:, ::1] org, const double[:, ::1] w,
+                        const double[::1] maxr, const double[::1] L,
+                        const unsigned char[::1] periodic, int dim, int bottom_up, int threads,
+                        PairBuffers buffers):
+    """grid_pairs with OpenMP threads (threads >= 1): the same pairs in the same order.
+
+    The search is cut into work items in the serial order (runs of cell rows of each level's
+    own-level sweep, then runs of its particles' cross-level queries), run in parallel
+    (dynamic schedule), each into its own buffer of `buffers`, and the buffers are copied in
+    item order into the output (in parallel).
+    """
+    cdef int nlev = lp0.shape[0] - 1, l, k, nit = 0, cross, cap
+    cdef Py_ssize_t n = sx.shape[0], T, Tq, acc, start, rr, R, nx, base, p0, p1, tot, off, q
+    cdef Py_ssize_t m
+    cdef int it, err = 0, code
+    cdef Box bx
+    cdef int[:, ::1] mode = _modes(nc, periodic, dim)
+    if n == 0:
+        return buf_to_numpy_empty()
+    if threads < 1:
+        raise ValueError("threads must be >= 1")
+    T = max(512, n // (16 * threads))
+    Tq = max(128, T // 4)
+    cap = 2 * nlev + 4 + <int> (n // T + 1) + <int> (n // Tq + 1)
+    cdef Item* items = <Item*> malloc(cap * sizeof(Item))
+    cdef Py_ssize_t* offs = <Py_ssize_t*> malloc((cap + 1) * sizeof(Py_ssize_t))
+    if items == NULL or offs == NULL:
+        free(items)
+        free(offs)
+        raise MemoryError("detection: cannot allocate the work items")
+    try:
+        with nogil:
+            box_init(&bx, &L[0], &periodic[0], dim)
+            for l in range(nlev):
+                if lp0[l + 1] == lp0[l]:
+                    continue
+                nx = nc[l, 0]
+                R = nc[l, 1] * nc[l, 2]
+                base = cell0[l]
+                acc = 0
+                start = 0
+                for rr in range(R):
+                    acc = acc + cstart[base + (rr + 1) * nx] - cstart[base + rr * nx]
+                    if acc >= T:
+                        items[nit].kind = 0
+                        items[nit].lev = l
+                        items[nit].a0 = start
+                        items[nit].a1 = rr + 1
+                        nit += 1
+                        start = rr + 1
+                        acc = 0
+                if acc > 0:
+                    items[nit].kind = 0
+                    items[nit].lev = l
+                    items[nit].a0 = start
+                    items[nit].a1 = R
+                    nit += 1
+                cross = 0
+                for k in range(nlev):
+                    if lp0[k + 1] > lp0[k] and ((bottom_up == 0 and k < l) or
+                                                (bottom_up != 0 and k > l)):
+                        cross = 1
+                if cross:
+                    p0 = lp0[l]
+                    while p0 < lp0[l + 1]:
+                        p1 = min(p0 + Tq, lp0[l + 1])
+                        items[nit].kind = 1
+                        items[nit].lev = l
+                        items[nit].a0 = p0
+                        items[nit].a1 = p1
+                        nit += 1
+                        p0 = p1
+        buffers.reserve(nit)
+        with nogil:
+            for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=threads):
+                run_item(&items[it], nlev, bottom_up, &sx[0, 0], &sidx[0], &cstart[0],
+                         &lp0[0], &cell0[0], &nc[0, 0], &org[0, 0], &w[0, 0], &maxr[0],
+                         &mode[0, 0], dim, &bx, &buffers.b[it])
+            tot = 0
+            for it in range(nit):
+                offs[it] = tot
+                tot = tot + buffers.b[it].n
+                if buffers.b[it].err:
+                    err = 1
+        if err:
+            raise MemoryError("detection: cannot grow the pair buffer")
+        i = np.empty(tot, dtype=np.int32)
+        j = np.empty(tot, dtype=np.int32)
+        im = np.empty((tot, 3), dtype=np.int8)
+        if tot == 0:
+            return i, j, im
+        out_pairs(buffers.b, offs, nit, i, j, im, threads)
+        return i, j, im
+    finally:
+        free(items)
+        free(offs)
+
+
+cdef void out_pairs(PairBuf* bufs, const Py_ssize_t* offs, int nit, int[::1] vi, int[::1] vj,
+                    signed char[:, ::1] vim, int threads):
+    # copy the buffers into the output at offs (in parallel), expanding the image codes
+    cdef int it, code
+    cdef Py_ssize_t k, off, m
+    cdef int* pi = &vi[0]
+    cdef int* pj = &vj[0]
+    cdef signed char* pm = &vim[0, 0]
+    cdef PairBuf* b
+    with nogil:
+        for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=threads):
+            b = &bufs[it]
+            off = offs[it]
+            m = b.n
+            if m > 0:
+                memcpy(pi + off, b.i, m * sizeof(int))
+                memcpy(pj + off, b.j, m * sizeof(int))
+                for k in range(m):
+                    code = b.im[k]
+                    pm[3 * (off + k)] = <signed char> (code % 3 - 1)
+                    pm[3 * (off + k) + 1] = <signed char> ((code // 3) % 3 - 1)
+                    pm[3 * (off + k) + 2] = <signed char> (code // 9 - 1)
 
 
 def grid_query(const double[:, ::1] qpos, const double[::1] qreach, int first_index,

@@ -15,7 +15,8 @@ import numpy as np
 from cython.parallel cimport prange
 
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
-from libc.string cimport memset
+from libc.string cimport memset, memcpy
+from libc.stdlib cimport malloc, realloc, free
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
                               TANG_MINDLIN, TANG_NONE, TANG_SLIDING, P_KN, P_GN, P_KT, P_GT,
@@ -394,6 +395,7 @@ cdef class Engine:
     cdef public double err_value
     cdef public long long rebuilds
     cdef object detector
+    cdef public object rebuild_phases   # seconds per rebuild phase (rebuild())
     # Lees-Edwards: flow axis f, gradient axis g, velocity jump U across the box, offset s(t)
     cdef public int threads
     cdef bint carry_by_key          # the pair list holds bare (key, history) rows
@@ -642,6 +644,12 @@ cdef class Engine:
         the contact history onto the new lists by merging sorted keys."""
         cdef int n = self.n
         cdef int k, a
+        from time import perf_counter
+        ph = self.rebuild_phases
+        if ph is None:
+            ph = self.rebuild_phases = dict(prepare=0.0, build=0.0, pairs=0.0, set_pairs=0.0,
+                                            walls=0.0, finish=0.0)
+        t0 = perf_counter()
         xa = np.asarray(self.x)[:n]
         if not np.isfinite(xa).all():
             bad = int(np.flatnonzero(~np.isfinite(xa).all(axis=1))[0])
@@ -663,11 +671,17 @@ cdef class Engine:
         lo = np.array([self.lo[0], self.lo[1], self.lo[2]])
         hi = np.array([self.hi[0], self.hi[1], self.hi[2]])
         per = np.array([self.per[0], self.per[1], self.per[2]], dtype=bool)
+        self._detector_threads()
+        t1 = perf_counter()
+        ph["prepare"] += t1 - t0
         if self.le_on and n > 1:
             i, j, img = self._le_pairs(xa, reach, lo, hi, per)
             self.detector_built = False      # the detector holds ghosts: inserts rebuild
         elif n > 1:
             self.detector.build(xa, reach, lo, hi, per, self.dim)
+            t2 = perf_counter()
+            ph["build"] += t2 - t1
+            t1 = t2
             i, j, img = self.detector.pairs()
             self.detector_built = True
         else:
@@ -675,14 +689,29 @@ cdef class Engine:
             i = np.zeros(0, np.int32)
             j = np.zeros(0, np.int32)
             img = np.zeros((0, 3), np.int8)
+        t2 = perf_counter()
+        ph["pairs"] += t2 - t1
         self._set_pairs(np.asarray(i, np.int32), np.asarray(j, np.int32),
                         np.asarray(img, np.int8))
+        t1 = perf_counter()
+        ph["set_pairs"] += t1 - t2
         self._rebuild_walls()
+        t2 = perf_counter()
+        ph["walls"] += t2 - t1
         np.asarray(self.xref)[:n] = xa
         self.wall_disp = 0.0
         self.le_offset_ref = self.le_offset
         self.needs_rebuild = False
         self.rebuilds += 1
+        ph["finish"] += perf_counter() - t2
+
+    def _detector_threads(self):
+        """Give the detector the engine's thread count (detectors with a `threads` setting:
+        LinkedCell and HGrid search in parallel with the same pair list)."""
+        det = self.detector
+        th = getattr(det, "threads", None)
+        if th is not None and th != self.threads:
+            det.threads = self.threads
 
     def _le_wrap(self, xa):
         """A particle leaving through the top of the gradient axis comes back at the bottom,
@@ -1185,9 +1214,13 @@ cdef class Engine:
         cdef int nw = self.nw, nloc = self.nlocal, t = 0, c = 0, maxsub = -1, k
         cdef int cap = max(64, 2 * self.nq + 256 * max(nw, 1))
         cdef int[::1] vperm, vqp, vqw, vqs
-        qp = np.empty(cap, np.int32)
-        qw = np.empty(cap, np.int32)
-        qs = np.empty(cap, np.int32)
+        if self.threads > 0 and nw > 0 and nloc >= 2 * RB_MIN:
+            qp, qw, qs, c, maxsub = self._wall_scan_threaded()
+            nw = 0                     # (scanned)
+        else:
+            qp = np.empty(cap, np.int32)
+            qw = np.empty(cap, np.int32)
+            qs = np.empty(cap, np.int32)
         if nw > 0 and nloc > 0:
             perm = self._id_order()
             vperm = perm
@@ -1204,11 +1237,12 @@ cdef class Engine:
                 qp = np.resize(qp, cap)
                 qw = np.resize(qw, cap)
                 qs = np.resize(qs, cap)
-        if nw >= 4096 or maxsub >= (1 << 20):
+        if self.nw >= 4096 or maxsub >= (1 << 20):
             raise ValueError("at most 4095 walls and 2**20 sub-elements per wall")
-        qp = qp[:c].copy()
-        qw = qw[:c].copy()
-        qs = qs[:c].copy()
+        if qp.shape[0] != c:
+            qp = qp[:c].copy()
+            qw = qw[:c].copy()
+            qs = qs[:c].copy()
         keys = np.empty(c, np.int64)
         cdef long long[::1] vk = keys
         cdef const long long* pid = &self.pid[0] if self.n else NULL
@@ -1228,6 +1262,65 @@ cdef class Engine:
         self.csr_valid = False
         np.asarray(self.wposref)[:] = np.asarray(self.wpos)
         np.asarray(self.wrotref)[:] = np.asarray(self.wrot)
+
+    def _wall_scan_threaded(self):
+        """_wall_scan in parallel (threaded mode): the owned particles in id order cut into
+        runs, each scanned into its own buffer, the buffers concatenated in run order: the
+        serial list. Returns (qp, qw, qs, count, largest sub-element)."""
+        cdef int nloc = self.nlocal, nth = self.threads, nit, it, k, c = 0, maxsub = -1, err = 0
+        cdef WallScanView wv
+        perm = self._id_order()
+        cdef int[::1] vperm = perm
+        nit = min(RB_ITEMS * nth, max(1, nloc // RB_MIN))
+        cdef WScan* bufs = <WScan*> calloc_wscan(nit)
+        cdef int* offs = <int*> malloc((nit + 1) * sizeof(int))
+        if bufs == NULL or offs == NULL:
+            free(bufs)
+            free(offs)
+            raise MemoryError("wall candidates: cannot allocate the scan buffers")
+        self._wall_view(&wv)
+        try:
+            with nogil:
+                for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+                    wall_scan_range(&wv, &vperm[0], (<long long> nloc * it) // nit,
+                                    (<long long> nloc * (it + 1)) // nit, &bufs[it],
+                                    self.nq // nit + 64)
+                for it in range(nit):
+                    offs[it] = c
+                    c = c + bufs[it].n
+                    if bufs[it].err:
+                        err = 1
+                    if bufs[it].maxsub > maxsub:
+                        maxsub = bufs[it].maxsub
+                offs[nit] = c
+            if err:
+                raise MemoryError("wall candidates: cannot grow the scan buffers")
+            qp = np.empty(c, np.int32)
+            qw = np.empty(c, np.int32)
+            qs = np.empty(c, np.int32)
+            if c > 0:
+                wscan_concat(bufs, offs, nit, qp, qw, qs, nth)
+            return qp, qw, qs, c, maxsub
+        finally:
+            for it in range(nit):
+                free(bufs[it].p)
+                free(bufs[it].w)
+                free(bufs[it].s)
+            free(bufs)
+            free(offs)
+
+    cdef void _wall_view(self, WallScanView* v):
+        v.x = &self.x[0, 0]
+        v.rint = &self.rint[0]
+        v.wpos = &self.wpos[0, 0]
+        v.wrot = &self.wrot[0, 0]
+        v.wtype = &self.wtype[0]
+        v.wdo = &self.wdp_off[0]
+        v.wio = &self.wip_off[0]
+        v.wdp = &self.wdp[0]
+        v.wip = &self.wip[0]
+        v.skin = self.skin
+        v.nw = self.nw
 
     # ---------------------------------------------------------------- state access
     def history(self):
@@ -3490,3 +3583,136 @@ def wall_distance_many(int wtype, double[::1] dp, int[::1] ip, int sub, double[:
         for k in range(m):
             vd[k] = wall_distance(wtype, &dp[0], &ip[0], sub, &x[k, 0], &vn[k, 0], &vc[k, 0])
     return d, nrm, cp
+
+
+# --------------------------------------------------------------------------------------------
+# Threaded rebuild helpers (Engine.rebuild and what it calls, threads >= 1). Work is cut into
+# runs of the serial order, each into its own buffer, concatenated in run order, so the lists
+# are the serial ones whatever the thread count.
+
+cdef enum:
+    RB_ITEMS = 8        # runs per thread (dynamic schedule)
+    RB_MIN = 2048       # fewest particles per run
+
+
+cdef struct WallScanView:
+    const double* x
+    const double* rint
+    const double* wpos
+    const double* wrot
+    const int* wtype
+    const int* wdo
+    const int* wio
+    const double* wdp
+    const int* wip
+    double skin
+    int nw
+
+
+cdef struct WScan:
+    int* p
+    int* w
+    int* s
+    int n
+    int cap
+    int maxsub
+    int err
+
+
+cdef WScan* calloc_wscan(int n) noexcept nogil:
+    cdef WScan* b = <WScan*> malloc(max(n, 1) * sizeof(WScan))
+    cdef int k
+    if b == NULL:
+        return NULL
+    for k in range(n):
+        b[k].p = NULL
+        b[k].w = NULL
+        b[k].s = NULL
+        b[k].n = 0
+        b[k].cap = 0
+        b[k].maxsub = -1
+        b[k].err = 0
+    return b
+
+
+cdef int wscan_reserve(WScan* b, int extra) noexcept nogil:
+    cdef int cap = b.cap
+    cdef int* np_
+    cdef int* nw_
+    cdef int* ns_
+    if b.n + extra <= cap:
+        return 0
+    if cap < 64:
+        cap = 64
+    while cap < b.n + extra:
+        cap *= 2
+    np_ = <int*> realloc(b.p, cap * sizeof(int))
+    if np_ == NULL:
+        b.err = 1
+        return -1
+    b.p = np_
+    nw_ = <int*> realloc(b.w, cap * sizeof(int))
+    if nw_ == NULL:
+        b.err = 1
+        return -1
+    b.w = nw_
+    ns_ = <int*> realloc(b.s, cap * sizeof(int))
+    if ns_ == NULL:
+        b.err = 1
+        return -1
+    b.s = ns_
+    b.cap = cap
+    return 0
+
+
+cdef void wall_scan_range(const WallScanView* v, const int* perm, int t0, int t1, WScan* b,
+                          int guess) noexcept nogil:
+    # Engine._wall_scan for perm[t0..t1) into b (grown as needed)
+    cdef int t, p, k, m, a, bb, s, nw = v.nw
+    cdef int subs[256]
+    cdef double xl[3]
+    cdef double d[3]
+    cdef double reach
+    if wscan_reserve(b, guess) != 0:
+        return
+    for t in range(t0, t1):
+        if b.n + 256 * nw > b.cap and wscan_reserve(b, 256 * nw) != 0:
+            return
+        p = perm[t]
+        reach = v.rint[p] + v.skin
+        for k in range(nw):
+            for a in range(3):
+                d[a] = v.x[3 * p + a] - v.wpos[3 * k + a]
+            matTvec3(v.wrot + 9 * k, d, xl)
+            m = wall_candidates(v.wtype[k], v.wdp + v.wdo[k], v.wip + v.wio[k], xl, reach,
+                                subs, 256)
+            for a in range(1, m):
+                s = subs[a]
+                bb = a - 1
+                while bb >= 0 and subs[bb] > s:
+                    subs[bb + 1] = subs[bb]
+                    bb -= 1
+                subs[bb + 1] = s
+            for a in range(m):
+                b.p[b.n] = p
+                b.w[b.n] = k
+                b.s[b.n] = subs[a]
+                if subs[a] > b.maxsub:
+                    b.maxsub = subs[a]
+                b.n += 1
+
+
+cdef void wscan_concat(WScan* bufs, const int* offs, int nit, int[::1] qp, int[::1] qw,
+                       int[::1] qs, int nth):
+    cdef int it, off, m
+    cdef int* pp = &qp[0]
+    cdef int* pw = &qw[0]
+    cdef int* ps = &qs[0]
+    with nogil:
+        for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+            off = offs[it]
+            m = bufs[it].n
+            if m > 0:
+                memcpy(pp + off, bufs[it].p, m * sizeof(int))
+                memcpy(pw + off, bufs[it].w, m * sizeof(int))
+                memcpy(ps + off, bufs[it].s, m * sizeof(int))
