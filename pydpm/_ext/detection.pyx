@@ -654,21 +654,25 @@ cdef inline void run_item(const Item* it, int nlev, int bottom_up, const double*
                           const int* sidx, const long long* cstart, const long long* lp0,
                           const long long* cell0, const long long* nc, const double* org,
                           const double* w, const double* maxr, const int* mode, int dim,
-                          const Box* bx, PairBuf* b) noexcept nogil:
+                          const Box* bx, PairBuf* shared) noexcept nogil:
+    # (into a copy of the buffer's header on this thread's stack: the headers of the items
+    # share cache lines, and the scans update the count once per run of cells)
     cdef Py_ssize_t p
     cdef int k, l = it.lev
+    cdef PairBuf b = shared[0]
     b.n = 0
     b.err = 0
     if it.kind == 0:
-        own_rows(l, it.a0, it.a1, sx, sidx, cstart, cell0, nc, mode, dim, bx, b)
-        return
-    for p in range(it.a0, it.a1):
-        for k in range(nlev):
-            if lp0[k + 1] == lp0[k]:
-                continue
-            if (bottom_up == 0 and k < l) or (bottom_up != 0 and k > l):
-                query_level(sx + 4 * p, sidx[p], sx[4 * p + 3], k, sx, sidx, cstart, cell0,
-                            nc, org, w, maxr, mode, dim, bx, b)
+        own_rows(l, it.a0, it.a1, sx, sidx, cstart, cell0, nc, mode, dim, bx, &b)
+    else:
+        for p in range(it.a0, it.a1):
+            for k in range(nlev):
+                if lp0[k + 1] == lp0[k]:
+                    continue
+                if (bottom_up == 0 and k < l) or (bottom_up != 0 and k > l):
+                    query_level(sx + 4 * p, sidx[p], sx[4 * p + 3], k, sx, sidx, cstart,
+                                cell0, nc, org, w, maxr, mode, dim, bx, &b)
+    shared[0] = b
 
 
 def grid_pairs_threaded(const double[:, ::1] sx, const int[::1] sidx,

@@ -3665,9 +3665,17 @@ cdef int wscan_reserve(WScan* b, int extra) noexcept nogil:
     return 0
 
 
-cdef void wall_scan_range(const WallScanView* v, const int* perm, int t0, int t1, WScan* b,
+cdef void wall_scan_range(const WallScanView* v, const int* perm, int t0, int t1,
+                          WScan* shared, int guess) noexcept nogil:
+    # Engine._wall_scan for perm[t0..t1) into the buffer (grown as needed), through a copy of
+    # its header on this thread's stack (the runs' headers share cache lines)
+    cdef WScan ws = shared[0]
+    wall_scan_local(v, perm, t0, t1, &ws, guess)
+    shared[0] = ws
+
+
+cdef void wall_scan_local(const WallScanView* v, const int* perm, int t0, int t1, WScan* b,
                           int guess) noexcept nogil:
-    # Engine._wall_scan for perm[t0..t1) into b (grown as needed)
     cdef int t, p, k, m, a, bb, s, nw = v.nw
     cdef int subs[256]
     cdef double xl[3]
