@@ -39,6 +39,9 @@ __all__ = ["BruteForce", "LinkedCell", "HGrid", "hgrid_cost"]
 
 _EMPTY = (np.empty(0, np.int32), np.empty(0, np.int32), np.empty((0, 3), np.int8))
 
+# fewest particles for the threaded build passes and pair search (below, serial is cheaper)
+_THREADED_MIN = 4096
+
 
 # ---------------------------------------------------------------------------------------------
 # Validation (strict at the boundary; the kernels trust their input)
@@ -58,10 +61,13 @@ def _as_reach(reach, n, name):
     return np.ascontiguousarray(r)
 
 
-def _summary(p, r, pname, rname):
+def _summary(p, r, pname, rname, threads=0):
     """One compiled pass: finite checks and bounds. Returns (pmin (3,), pmax (3,), rmin, rmax)."""
     out = np.empty(8)
-    badp, badr = _k.summarize(p, r, out)
+    if threads > 0 and len(p) >= _THREADED_MIN:
+        badp, badr = _k.summarize_threaded(p, r, out, threads)
+    else:
+        badp, badr = _k.summarize(p, r, out)
     if badp:
         raise ConfigurationError(f"{pname} must be finite (found {badp} NaN or inf values)")
     if badr or (len(r) and out[6] <= 0.0):
@@ -115,7 +121,7 @@ def _check_periodic(pmin, pmax, n, reach_max, lo, hi, per, length, name):
 class _State:
     """Validated scene of a build (positions, reach, box)."""
 
-    def __init__(self, position, reach, box_lo, box_hi, periodic, dim):
+    def __init__(self, position, reach, box_lo, box_hi, periodic, dim, threads=0):
         self.dim = _check_dim(dim)
         self.position = _as_positions(position, "position")
         n = self.position.shape[0]
@@ -124,7 +130,8 @@ class _State:
         self.reach = _as_reach(reach, n, "reach")
         self.lo, self.hi, self.periodic, self.length = _as_box(box_lo, box_hi, periodic, self.dim)
         self.periodic_u8 = np.ascontiguousarray(self.periodic.astype(np.uint8))
-        self.pmin, self.pmax, rmin, rmax = _summary(self.position, self.reach, "position", "reach")
+        self.pmin, self.pmax, rmin, rmax = _summary(self.position, self.reach, "position", "reach",
+                                                    threads)
         self.reach_min = float(rmin) if n else 0.0
         self.reach_max = float(rmax) if n else 0.0
         _check_periodic(self.pmin, self.pmax, n, self.reach_max, self.lo, self.hi,
@@ -339,8 +346,9 @@ def _choose_levels(diam_sample, weight, dmin, dmax, extent, dim, levels, spacing
 class _Grid:
     """Particles sorted into the cells of one or more grid levels (all arrays)."""
 
-    def __init__(self, position, reach, sizes, state, index_offset=0, reuse=None):
+    def __init__(self, position, reach, sizes, state, index_offset=0, reuse=None, threads=0):
         n = position.shape[0]
+        threads = threads if n >= _THREADED_MIN and len(sizes) <= 32 else 0
         dim = state.dim
         L = len(sizes)
         self.sizes = np.ascontiguousarray(sizes, dtype=np.float64)
@@ -348,7 +356,12 @@ class _Grid:
         self.count = np.empty(L, np.int64)
         self.maxr = np.empty(L, np.float64)
         bounds = np.empty((2, 3), np.float64)
-        _k.classify(position, reach, self.sizes, self.level, self.count, self.maxr, bounds, dim)
+        if threads > 0:
+            _k.classify_threaded(position, reach, self.sizes, self.level, self.count, self.maxr,
+                                 bounds, dim, threads)
+        else:
+            _k.classify(position, reach, self.sizes, self.level, self.count, self.maxr, bounds,
+                        dim)
         self.nc = np.ones((L, 3), np.int64)
         self.org = np.zeros((L, 3), np.float64)
         self.w = np.ones((L, 3), np.float64)
@@ -365,15 +378,24 @@ class _Grid:
             # same particle count as the previous build: keep its buffers (no page faults)
             self.cstart_all, self.sx, self.sidx, key = (reuse.cstart_all, reuse.sx, reuse.sidx,
                                                         reuse.key)
+            self._fill = reuse._fill
         else:
+            self._fill = None
             self.cstart_all = np.empty(C + C // 4 + 16, np.int64)
             self.sx = np.empty((n, 4), np.float64)
             self.sidx = np.empty(n, np.int32)
             key = np.empty(n, np.int64)
         self.cstart = self.cstart_all[:C]
         self.key = key
-        _k.bin_sort(position, reach, self.level, self.cell0, self.nc, self.org, self.w, key,
-                    self.cstart, self.sx, self.sidx, dim, index_offset)
+        if threads > 0:
+            if self._fill is None or len(self._fill) < C:
+                self._fill = np.empty(len(self.cstart_all), np.int64)
+            _k.bin_sort_threaded(position, reach, self.level, self.cell0, self.nc, self.org,
+                                 self.w, key, self.cstart, self.sx, self.sidx, dim, index_offset,
+                                 threads, self._fill)
+        else:
+            _k.bin_sort(position, reach, self.level, self.cell0, self.nc, self.org, self.w, key,
+                        self.cstart, self.sx, self.sidx, dim, index_offset)
         self.state = state
         self.n = n
 
@@ -464,11 +486,12 @@ class _GridDetector:
 
     def build(self, position, reach, box_lo, box_hi, periodic, dim):
         """Sort the particles into the grid. See the module docstring for the arguments."""
-        st = _State(position, reach, box_lo, box_hi, periodic, dim)
+        st = _State(position, reach, box_lo, box_hi, periodic, dim, self._threads)
         self._state = st
         if st.n:
             self.cell_sizes_, self.reason_ = self._sizes(st)
-            self._grid = _Grid(st.position, st.reach, self.cell_sizes_, st, reuse=self._grid)
+            self._grid = _Grid(st.position, st.reach, self.cell_sizes_, st, reuse=self._grid,
+                               threads=self._threads)
         else:
             self.cell_sizes_, self.reason_ = np.empty(0), "no particles"
             self._grid = None

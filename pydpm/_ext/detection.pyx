@@ -547,6 +547,236 @@ def bin_sort(const double[:, ::1] pos, const double[::1] reach, const int[::1] l
             sidx[dst] = <int> (i + index_offset)
 
 
+# ---- threaded forms of the build passes (threads >= 1): the same results
+
+
+cdef void summarize_range(const double[:, ::1] pos, const double[::1] reach, Py_ssize_t i0,
+                          Py_ssize_t i1, double* out, Py_ssize_t* bad) noexcept nogil:
+    cdef Py_ssize_t i, badp = 0, badr = 0
+    cdef int a
+    cdef double v
+    cdef double o[8]
+    for a in range(3):
+        o[a] = 1e308
+        o[3 + a] = -1e308
+    o[6] = 1e308
+    o[7] = -1e308
+    for i in range(i0, i1):
+        for a in range(3):
+            v = pos[i, a]
+            if not (v - v == 0.0):
+                badp += 1
+            if v < o[a]:
+                o[a] = v
+            if v > o[3 + a]:
+                o[3 + a] = v
+        v = reach[i]
+        if not (v - v == 0.0):
+            badr += 1
+        if v < o[6]:
+            o[6] = v
+        if v > o[7]:
+            o[7] = v
+    for a in range(8):
+        out[a] = o[a]
+    bad[0] = badp
+    bad[1] = badr
+
+
+def summarize_threaded(const double[:, ::1] pos, const double[::1] reach, double[::1] out,
+                       int threads):
+    """summarize with OpenMP threads: the same result (minima, maxima and counts)."""
+    cdef Py_ssize_t n = pos.shape[0], badp = 0, badr = 0
+    cdef int nch = 4 * threads, ch, a
+    part = np.empty((nch, 8))
+    bads = np.zeros((nch, 2), np.intp)
+    cdef double[:, ::1] vp = part
+    cdef Py_ssize_t[:, ::1] vb = bads
+    with nogil:
+        for ch in prange(nch, schedule="dynamic", chunksize=1, num_threads=threads):
+            summarize_range(pos, reach, (n * ch) // nch, (n * (ch + 1)) // nch, &vp[ch, 0],
+                            &vb[ch, 0])
+        for a in range(3):
+            out[a] = 1e308
+            out[3 + a] = -1e308
+        out[6] = 1e308
+        out[7] = -1e308
+        for ch in range(nch):
+            badp += vb[ch, 0]
+            badr += vb[ch, 1]
+            for a in range(3):
+                if vp[ch, a] < out[a]:
+                    out[a] = vp[ch, a]
+                if vp[ch, 3 + a] > out[3 + a]:
+                    out[3 + a] = vp[ch, 3 + a]
+            if vp[ch, 6] < out[6]:
+                out[6] = vp[ch, 6]
+            if vp[ch, 7] > out[7]:
+                out[7] = vp[ch, 7]
+    return badp, badr
+
+
+cdef void classify_range(const double[:, ::1] pos, const double[::1] reach,
+                         const double[::1] sizes, int[::1] level, Py_ssize_t i0, Py_ssize_t i1,
+                         long long* count, double* maxr, double* bounds, int dim) noexcept nogil:
+    # classify for rows i0..i1: level[i]; this range's counts, largest reach and bounds
+    cdef Py_ssize_t i
+    cdef int L = sizes.shape[0], l, a
+    cdef double d
+    cdef long long cnt[32]
+    cdef double mr[32]
+    cdef double bd[6]
+    for l in range(L):
+        cnt[l] = 0
+        mr[l] = 0.0
+    for a in range(3):
+        bd[a] = 1e308
+        bd[3 + a] = -1e308
+    for i in range(i0, i1):
+        d = 2.0 * reach[i]
+        l = 0
+        while l < L - 1 and sizes[l] < d:
+            l += 1
+        level[i] = l
+        cnt[l] += 1
+        if reach[i] > mr[l]:
+            mr[l] = reach[i]
+        for a in range(dim):
+            if pos[i, a] < bd[a]:
+                bd[a] = pos[i, a]
+            if pos[i, a] > bd[3 + a]:
+                bd[3 + a] = pos[i, a]
+    for l in range(L):
+        count[l] = cnt[l]
+        maxr[l] = mr[l]
+    for a in range(6):
+        bounds[a] = bd[a]
+
+
+def classify_threaded(const double[:, ::1] pos, const double[::1] reach,
+                      const double[::1] sizes, int[::1] level, long long[::1] count,
+                      double[::1] maxr, double[:, ::1] bounds, int dim, int threads):
+    """classify with OpenMP threads (at most 32 levels): the same result."""
+    cdef Py_ssize_t n = pos.shape[0]
+    cdef int L = sizes.shape[0], nch = 4 * threads, ch, l, a
+    if L > 32:
+        raise ValueError("at most 32 levels")
+    pc = np.zeros((nch, L), np.int64)
+    pm = np.zeros((nch, L))
+    pb = np.zeros((nch, 6))
+    cdef long long[:, ::1] vc = pc
+    cdef double[:, ::1] vm = pm, vb = pb
+    with nogil:
+        for ch in prange(nch, schedule="dynamic", chunksize=1, num_threads=threads):
+            classify_range(pos, reach, sizes, level, (n * ch) // nch, (n * (ch + 1)) // nch,
+                           &vc[ch, 0], &vm[ch, 0], &vb[ch, 0], dim)
+        for l in range(L):
+            count[l] = 0
+            maxr[l] = 0.0
+        for a in range(3):
+            bounds[0, a] = 1e308
+            bounds[1, a] = -1e308
+        for ch in range(nch):
+            for l in range(L):
+                count[l] += vc[ch, l]
+                if vm[ch, l] > maxr[l]:
+                    maxr[l] = vm[ch, l]
+            for a in range(dim):
+                if vb[ch, a] < bounds[0, a]:
+                    bounds[0, a] = vb[ch, a]
+                if vb[ch, 3 + a] > bounds[1, a]:
+                    bounds[1, a] = vb[ch, 3 + a]
+
+
+def bin_sort_threaded(const double[:, ::1] pos, const double[::1] reach, const int[::1] level,
+                      const long long[::1] cell0, const long long[:, ::1] nc,
+                      const double[:, ::1] org, const double[:, ::1] w, long long[::1] key,
+                      long long[::1] cstart, double[:, ::1] sx, int[::1] sidx, int dim,
+                      int index_offset, int threads, long long[::1] fill):
+    """bin_sort with OpenMP threads: the same sort (particles of a cell in input order).
+
+    Keys in parallel; then each thread counts, and later places, the particles of its own
+    range of cells (reading every key, writing only its cells). fill (C,) is work space.
+    """
+    cdef Py_ssize_t n = pos.shape[0], C = cstart.shape[0] - 1, i, c, acc, v
+    cdef int t, nt = threads
+    cdef Py_ssize_t* cut = <Py_ssize_t*> malloc((nt + 1) * sizeof(Py_ssize_t))
+    if cut == NULL:
+        raise MemoryError("detection: cannot allocate the cell cuts")
+    with nogil:
+        for i in prange(n, schedule="static", num_threads=threads):
+            key[i] = cell_key(pos, i, level[i], cell0, nc, org, w, dim)
+        for t in prange(nt, schedule="static", chunksize=1, num_threads=threads):
+            count_cells(&key[0], n, (C * t) // nt, (C * (t + 1)) // nt, &cstart[0])
+        acc = 0
+        for c in range(C):
+            v = cstart[c]
+            cstart[c] = acc
+            acc = acc + v
+        cstart[C] = n
+        # cut the cells where the particles before them reach t n / nt
+        cut[0] = 0
+        c = 0
+        for t in range(1, nt):
+            while c < C and cstart[c] < (n * t) // nt:
+                c = c + 1
+            cut[t] = c
+        cut[nt] = C
+        for t in prange(nt, schedule="static", chunksize=1, num_threads=threads):
+            place_cells(pos, reach, &key[0], n, cut[t], cut[t + 1], &cstart[0], &fill[0], sx,
+                        sidx, dim, index_offset)
+    free(cut)
+
+
+cdef inline Py_ssize_t cell_key(const double[:, ::1] pos, Py_ssize_t i, int l,
+                                const long long[::1] cell0, const long long[:, ::1] nc,
+                                const double[:, ::1] org, const double[:, ::1] w,
+                                int dim) noexcept nogil:
+    # bin_sort's global cell key of particle i on level l
+    cdef Py_ssize_t ci[3]
+    cdef int a
+    for a in range(3):
+        if a < dim:
+            ci[a] = floor_idx((pos[i, a] - org[l, a]) / w[l, a])
+            if ci[a] < 0:
+                ci[a] = 0
+            elif ci[a] >= nc[l, a]:
+                ci[a] = nc[l, a] - 1
+        else:
+            ci[a] = 0
+    return cell0[l] + (ci[2] * nc[l, 1] + ci[1]) * nc[l, 0] + ci[0]
+
+
+cdef void count_cells(const long long* key, Py_ssize_t n, Py_ssize_t c0, Py_ssize_t c1,
+                      long long* cnt) noexcept nogil:
+    cdef Py_ssize_t i, c
+    for c in range(c0, c1):
+        cnt[c] = 0
+    for i in range(n):
+        c = key[i]
+        if c0 <= c < c1:
+            cnt[c] += 1
+
+
+cdef void place_cells(const double[:, ::1] pos, const double[::1] reach, const long long* key,
+                      Py_ssize_t n, Py_ssize_t c0, Py_ssize_t c1, const long long* cstart,
+                      long long* fill, double[:, ::1] sx, int[::1] sidx, int dim,
+                      int index_offset) noexcept nogil:
+    cdef Py_ssize_t i, c, dst
+    for c in range(c0, c1):
+        fill[c] = cstart[c]
+    for i in range(n):
+        c = key[i]
+        if c0 <= c < c1:
+            dst = fill[c]
+            fill[c] = dst + 1
+            sx[dst, 0] = pos[i, 0]
+            sx[dst, 1] = pos[i, 1]
+            sx[dst, 2] = pos[i, 2] if dim == 3 else 0.0
+            sx[dst, 3] = reach[i]
+            sidx[dst] = <int> (i + index_offset)
+
+
 def _modes(const long long[:, ::1] nc, const unsigned char[::1] periodic, int dim):
     # 0 open axis, 1 periodic with >= 3 cells (wrap), 2 periodic with < 3 cells
     L = nc.shape[0]
