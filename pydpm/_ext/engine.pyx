@@ -977,7 +977,14 @@ cdef class Engine:
         cdef signed char[:, ::1] voim = oim
         cdef long long[::1] vok = ok
         cdef const long long* pid = &self.pid[0] if n else NULL
-        with nogil:
+        cdef int nth = self.threads
+        cdef bint par = nth > 0 and P >= 2 * RB_MIN
+        if par:
+            P1 = orient_threaded(&ai[0], &aj[0], &aim[0, 0], P, n, nloc, pid, &voi[0], &voj[0],
+                                 &voim[0, 0], &vok[0], nth)
+            bad = P1 < 0
+        else:
+          with nogil:
             for k in range(P):
                 x = ai[k]
                 y = aj[k]
@@ -1002,9 +1009,14 @@ cdef class Engine:
                 P1 += 1
         if bad:
             raise IndexError(f"candidate pairs must name particles 0..{n - 1}")
-        cnt = np.empty(n + 1, np.int32)
-        tmp = np.empty(max(P1, 1), np.int32)
-        order = np.empty(max(P1, 1), np.int32)
+        if par:
+            cnt = np.empty(1, np.int32)
+            tmp = cnt
+            order = cnt
+        else:
+            cnt = np.empty(n + 1, np.int32)
+            tmp = np.empty(max(P1, 1), np.int32)
+            order = np.empty(max(P1, 1), np.int32)
         cdef int[::1] vcnt = cnt, vtmp = tmp, vord = order
         pi = np.empty(P1, np.int32)
         pj = np.empty(P1, np.int32)
@@ -1020,10 +1032,13 @@ cdef class Engine:
         cdef double[:, ::1] oh = self.phist
         cdef int[::1] vperm
         cdef int* operm = NULL
+        if par and P1 > 0:
+            sort_pairs_threaded(&voi[0], &voj[0], &voim[0, 0], &vok[0], P1, n, &npi[0], &npj[0],
+                                &nim[0, 0], &nk[0], nth)
         with nogil:
-            if P1 > 0:
+            if P1 > 0 and not par:
                 self._pair_order(&voi[0], &voj[0], P1, n, &vcnt[0], &vtmp[0], &vord[0])
-            for k in range(P1):
+            for k in range(P1 if not par else 0):
                 c = vord[k]
                 npi[k] = voi[c]
                 npj[k] = voj[c]
@@ -1052,7 +1067,12 @@ cdef class Engine:
                 operm = &vperm[0]
                 with nogil:
                     self._pair_order(&opi[0], &opj[0], P0, nb, &vcnt[0], &vtmp[0], operm)
-            with nogil:
+            if par:
+                res = merge_pairs_threaded(&opi[0], &opj[0], &okey[0], &oh[0, 0], oh.shape[1],
+                                           P0, operm, &npi[0], &npj[0], &nk[0], &nh[0, 0], hw,
+                                           P1, hs, nth)
+            else:
+              with nogil:
                 res = self._merge_pairs(&opi[0], &opj[0], &okey[0], &oh[0, 0], oh.shape[1], P0,
                                         operm, &npi[0], &npj[0], &nk[0], &nh[0, 0], hw, P1, hs)
             if res != 0:
@@ -3724,3 +3744,218 @@ cdef void wscan_concat(WScan* bufs, const int* offs, int nit, int[::1] qp, int[:
                 memcpy(pp + off, bufs[it].p, m * sizeof(int))
                 memcpy(pw + off, bufs[it].w, m * sizeof(int))
                 memcpy(ps + off, bufs[it].s, m * sizeof(int))
+
+
+# ---- _set_pairs in threaded mode: orientation, order by (i, j), history merge
+
+
+cdef int orient_threaded(const int* ai, const int* aj, const signed char* aim, int P, int n,
+                         int nloc, const long long* pid, int* oi, int* oj, signed char* oim,
+                         long long* ok, int nth) noexcept:
+    # _set_pairs' orientation loop in runs: count the kept pairs of each run, then write each
+    # run at its offset (the serial list). Returns the count, -1 for an index out of range.
+    cdef int nit = min(RB_ITEMS * nth, max(1, P // RB_MIN)), it, tot = 0, bad = 0
+    cdef int* offs = <int*> malloc((nit + 1) * sizeof(int))
+    cdef int* flags = <int*> malloc((nit + 1) * sizeof(int))
+    if offs == NULL or flags == NULL:
+        free(offs)
+        free(flags)
+        return -1
+    with nogil:
+        for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+            offs[it] = orient_range(ai, aj, aim, (<long long> P * it) // nit,
+                                    (<long long> P * (it + 1)) // nit, n, nloc, pid, NULL, NULL,
+                                    NULL, NULL, &flags[it])
+        for it in range(nit):
+            if flags[it]:
+                bad = 1
+            tot = tot + offs[it]
+            offs[it] = tot - offs[it]
+        if not bad:
+            for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+                orient_range(ai, aj, aim, (<long long> P * it) // nit,
+                             (<long long> P * (it + 1)) // nit, n, nloc, pid, oi + offs[it],
+                             oj + offs[it], oim + 3 * offs[it], ok + offs[it], &flags[it])
+    free(offs)
+    free(flags)
+    return -1 if bad else tot
+
+
+cdef int orient_range(const int* ai, const int* aj, const signed char* aim, int k0, int k1,
+                      int n, int nloc, const long long* pid, int* oi, int* oj, signed char* oim,
+                      long long* ok, int* bad) noexcept nogil:
+    # pairs k0..k1 oriented by id into oi.. (or only counted when oi is NULL); bad[0] = 1 if
+    # an index is out of range
+    cdef int k, x, y, c = 0
+    cdef long long a, b
+    cdef signed char sgn
+    bad[0] = 0
+    for k in range(k0, k1):
+        x = ai[k]
+        y = aj[k]
+        if x < 0 or x >= n or y < 0 or y >= n:
+            bad[0] = 1
+            return c
+        if x >= nloc and y >= nloc:
+            continue
+        if oi != NULL:
+            a = pid[x]
+            b = pid[y]
+            sgn = 1
+            if a > b:
+                x, y = y, x
+                a, b = b, a
+                sgn = -1
+            oi[c] = x
+            oj[c] = y
+            oim[3 * c] = sgn * aim[3 * k]
+            oim[3 * c + 1] = sgn * aim[3 * k + 1]
+            oim[3 * c + 2] = sgn * aim[3 * k + 2]
+            ok[c] = (a << 32) | b
+        c += 1
+    return c
+
+
+cdef void sort_pairs_threaded(const int* oi, const int* oj, const signed char* oim,
+                              const long long* ok, int P, int n, int* pi, int* pj,
+                              signed char* pim, long long* pk, int nth):
+    # The pairs in (i, j) order, stable (the order of Engine._pair_order): each of nth runs
+    # counts its pairs per i; a run's pairs of one i go after those of the runs before it; then
+    # each i's pairs (a few) are put in j order by a stable insertion sort.
+    cdef int nt = nth, t, i, acc = 0, v
+    cnt = np.zeros((nt, n + 1), np.int32)
+    start = np.empty(n + 1, np.int32)
+    cdef int[:, ::1] vc = cnt
+    cdef int[::1] vs = start
+    with nogil:
+        for t in prange(nt, schedule="static", chunksize=1, num_threads=nth):
+            count_i(oi, (<long long> P * t) // nt, (<long long> P * (t + 1)) // nt, &vc[t, 0])
+        for i in range(n):
+            vs[i] = acc
+            for t in range(nt):
+                v = vc[t, i]
+                vc[t, i] = acc
+                acc = acc + v
+        vs[n] = acc
+        for t in prange(nt, schedule="static", chunksize=1, num_threads=nth):
+            scatter_i(oi, oj, oim, ok, (<long long> P * t) // nt,
+                      (<long long> P * (t + 1)) // nt, &vc[t, 0], pi, pj, pim, pk)
+        for t in prange(RB_ITEMS * nt, schedule="dynamic", chunksize=1, num_threads=nth):
+            sort_j(&vs[0], (<long long> n * t) // (RB_ITEMS * nt),
+                   (<long long> n * (t + 1)) // (RB_ITEMS * nt), pj, pim, pk)
+
+
+cdef void count_i(const int* oi, int k0, int k1, int* c) noexcept nogil:
+    cdef int k
+    for k in range(k0, k1):
+        c[oi[k]] += 1
+
+
+cdef void scatter_i(const int* oi, const int* oj, const signed char* oim, const long long* ok,
+                    int k0, int k1, int* off, int* pi, int* pj, signed char* pim,
+                    long long* pk) noexcept nogil:
+    cdef int k, d
+    for k in range(k0, k1):
+        d = off[oi[k]]
+        off[oi[k]] = d + 1
+        pi[d] = oi[k]
+        pj[d] = oj[k]
+        pim[3 * d] = oim[3 * k]
+        pim[3 * d + 1] = oim[3 * k + 1]
+        pim[3 * d + 2] = oim[3 * k + 2]
+        pk[d] = ok[k]
+
+
+cdef void sort_j(const int* start, int i0, int i1, int* pj, signed char* pim,
+                 long long* pk) noexcept nogil:
+    # stable insertion sort by j of the pairs of each i in [i0, i1) (i is equal within)
+    cdef int i, a, b, e, jv
+    cdef long long kv
+    cdef signed char m0, m1, m2
+    for i in range(i0, i1):
+        e = start[i + 1]
+        for a in range(start[i] + 1, e):
+            jv = pj[a]
+            if pj[a - 1] <= jv:
+                continue
+            kv = pk[a]
+            m0 = pim[3 * a]
+            m1 = pim[3 * a + 1]
+            m2 = pim[3 * a + 2]
+            b = a - 1
+            while b >= start[i] and pj[b] > jv:
+                pj[b + 1] = pj[b]
+                pk[b + 1] = pk[b]
+                pim[3 * b + 3] = pim[3 * b]
+                pim[3 * b + 4] = pim[3 * b + 1]
+                pim[3 * b + 5] = pim[3 * b + 2]
+                b -= 1
+            pj[b + 1] = jv
+            pk[b + 1] = kv
+            pim[3 * b + 3] = m0
+            pim[3 * b + 4] = m1
+            pim[3 * b + 5] = m2
+
+
+cdef int merge_pairs_threaded(const int* opi, const int* opj, const long long* okey,
+                              const double* oh, int ostride, int P0, const int* operm,
+                              const int* npi, const int* npj, const long long* nkey, double* nh,
+                              int nstride, int P, int hs, int nth) noexcept:
+    # Engine._merge_pairs in runs of the new list, each starting at its first pair's lower
+    # bound in the old list (the first old row of equal (i, j), as the serial merge)
+    cdef int nit = min(RB_ITEMS * nth, max(1, P // RB_MIN)), it, bad = 0
+    cdef int* res = <int*> malloc(nit * sizeof(int))
+    if res == NULL:
+        return -1
+    with nogil:
+        for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+            res[it] = merge_range(opi, opj, okey, oh, ostride, P0, operm, npi, npj, nkey, nh,
+                                  nstride, (<long long> P * it) // nit,
+                                  (<long long> P * (it + 1)) // nit, hs)
+        for it in range(nit):
+            if res[it] != 0:
+                bad = 1
+    free(res)
+    return -1 if bad else 0
+
+
+cdef inline long long old_key(const int* opi, const int* opj, const int* operm,
+                              int a) noexcept nogil:
+    cdef int c = operm[a] if operm != NULL else a
+    return (<long long> opi[c] << 32) | opj[c]
+
+
+cdef int merge_range(const int* opi, const int* opj, const long long* okey, const double* oh,
+                     int ostride, int P0, const int* operm, const int* npi, const int* npj,
+                     const long long* nkey, double* nh, int nstride, int b0, int b1,
+                     int hs) noexcept nogil:
+    cdef int lo = 0, hi = P0, mid, a, b, c = 0, r
+    cdef long long ka = 0, kb
+    if b0 >= b1:
+        return 0
+    kb = (<long long> npi[b0] << 32) | npj[b0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if old_key(opi, opj, operm, mid) < kb:
+            lo = mid + 1
+        else:
+            hi = mid
+    a = lo
+    if a < P0:
+        c = operm[a] if operm != NULL else a
+        ka = (<long long> opi[c] << 32) | opj[c]
+    for b in range(b0, b1):
+        kb = (<long long> npi[b] << 32) | npj[b]
+        while a < P0 and ka < kb:
+            a += 1
+            if a < P0:
+                c = operm[a] if operm != NULL else a
+                ka = (<long long> opi[c] << 32) | opj[c]
+        if a >= P0:
+            break
+        if ka == kb:
+            if okey[c] != nkey[b]:
+                return -1
+            for r in range(hs):
+                nh[b * nstride + r] = oh[c * ostride + r]
+    return 0
