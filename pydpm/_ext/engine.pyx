@@ -25,7 +25,7 @@ from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL
                               H_PLASTIC, H_BOND, H_SIZE, NLAY, LAY_PRED, NREC, R_FN, R_FT,
                               R_EEL)
 from pydpm._ext.wallgeom cimport (wall_distance, wall_candidates, wall_contact, WALL_MESH,
-                                  WALL_UNION)
+                                  WALL_UNION, WALL_PLANE)
 from pydpm._ext.cg_hook cimport CGView, cg_hook_fn, CG_REC_FULL, CG_REC_LIGHT, CG_REC_PSUM, \
     CG_MAX_HOOKS
 
@@ -1201,6 +1201,7 @@ cdef class Engine:
         cdef const double* wdp = &self.wdp[0]
         cdef const int* wip = &self.wip[0]
         cdef double skin = self.skin
+        cdef const double* dpk
         for t in range(t0, nloc):
             if c[0] + 256 * nw > cap:
                 return t
@@ -1210,7 +1211,14 @@ cdef class Engine:
                 for a in range(3):
                     d[a] = x[3 * p + a] - wpos[3 * k + a]
                 matTvec3(wrot + 9 * k, d, xl)
-                m = wall_candidates(wtype[k], wdp + wdo[k], wip + wio[k], xl, reach, subs, 256)
+                if wtype[k] == WALL_PLANE:
+                    # (wall_candidates' plane test, inline: the same expression)
+                    dpk = wdp + wdo[k]
+                    subs[0] = 0
+                    m = (dpk[0] * xl[0] + dpk[1] * xl[1] + dpk[2] * xl[2] - dpk[3]) < reach
+                else:
+                    m = wall_candidates(wtype[k], wdp + wdo[k], wip + wio[k], xl, reach, subs,
+                                        256)
                 for a in range(1, m):
                     s = subs[a]
                     b = a - 1
@@ -3697,6 +3705,7 @@ cdef void wall_scan_range(const WallScanView* v, const int* perm, int t0, int t1
 cdef void wall_scan_local(const WallScanView* v, const int* perm, int t0, int t1, WScan* b,
                           int guess) noexcept nogil:
     cdef int t, p, k, m, a, bb, s, nw = v.nw
+    cdef const double* dp
     cdef int subs[256]
     cdef double xl[3]
     cdef double d[3]
@@ -3712,8 +3721,14 @@ cdef void wall_scan_local(const WallScanView* v, const int* perm, int t0, int t1
             for a in range(3):
                 d[a] = v.x[3 * p + a] - v.wpos[3 * k + a]
             matTvec3(v.wrot + 9 * k, d, xl)
-            m = wall_candidates(v.wtype[k], v.wdp + v.wdo[k], v.wip + v.wio[k], xl, reach,
-                                subs, 256)
+            if v.wtype[k] == WALL_PLANE:
+                # (wall_candidates' plane test, inline: the same expression)
+                dp = v.wdp + v.wdo[k]
+                subs[0] = 0
+                m = (dp[0] * xl[0] + dp[1] * xl[1] + dp[2] * xl[2] - dp[3]) < reach
+            else:
+                m = wall_candidates(v.wtype[k], v.wdp + v.wdo[k], v.wip + v.wio[k], xl, reach,
+                                    subs, 256)
             for a in range(1, m):
                 s = subs[a]
                 bb = a - 1
