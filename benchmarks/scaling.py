@@ -25,6 +25,12 @@ checked against the measured two-rank figures and extrapolated to 10^8 particles
 --repeat K runs K interleaved rounds over the configurations; each speed-up is printed as
 best-of (fastest round of each) and as the median over rounds of serial round k / round k.
 
+For the runs in one process (serial, threads) the fastest round also prints its candidate-list
+rebuilds: their count, wall seconds (share of the run) and the seconds per rebuild of each
+phase (engine.rebuild_phases: prepare, detector build, pair search, pair list and history,
+wall candidates, finish), and the CPU seconds of the process and of its main thread (under
+load, their ratio shows how much of the work the second thread took).
+
 --rebalance-compare adds ``mpirun -n 2`` with the cut fixed at its first position (no dynamic
 re-balancing), to measure what moving the cut buys where the particles drift (S1 settles).
 
@@ -166,19 +172,26 @@ def _timed(a, sim, n):
         ph0 = dict(par.phase)
         pc0 = dict(par.phase_cpu)
         fx0, fu0 = par.fast_exchanges, par.full_exchanges
+    sim.engine.rebuild_phases = None
+    rb0 = sim.engine.rebuilds
     t0 = time.perf_counter()
     c0 = time.process_time()
+    m0 = time.thread_time()
     sim.run(steps=a.steps, progress=False)
     if par is not None:
         par.comm.Barrier()
     el = time.perf_counter() - t0
     cpu = time.process_time() - c0
+    main_cpu = time.thread_time() - m0
+    phases = dict(sim.engine.rebuild_phases or {})
     if par is not None:
         cpu = par.allreduce(cpu, "max")
     res = dict(scene=a.scene, n=n, steps=a.steps, threads=a.threads,
                ranks=par.size if par is not None else 1, mpi=bool(a.mpi), seconds=el,
                cpu_seconds=cpu,
-               us=el / (a.steps * n) * 1e6, ke=sim.energies()["kinetic"])
+               us=el / (a.steps * n) * 1e6, ke=sim.energies()["kinetic"],
+               main_cpu_seconds=main_cpu, rebuilds=sim.engine.rebuilds - rb0,
+               rebuild_seconds=sum(phases.values()), rebuild_phases=phases)
     if par is not None:
         g = par.allreduce(float(par.nghost))
         res.update(ghosts_per_rank=g / par.size,
@@ -323,6 +336,13 @@ def main(argv=None):
                   f"{'/'.join(f'{x:.2f}' for x in r['round_speedups'])}, median "
                   f"{r['median_speedup']:.2f})  "
                   f"CPU-time speed-up {r['cpu_speedup']:.2f}{extra}", flush=True)
+            if r.get("rebuilds") and not r.get("mpi") and label != "2 serial":
+                ph = r["rebuild_phases"]
+                print(f"    {r['rebuilds']} rebuilds, {r['rebuild_seconds']:.3f} s "
+                      f"({r['rebuild_seconds'] / r['seconds']:.0%} of the run; per rebuild ms: "
+                      + ", ".join(f"{k} {v / r['rebuilds'] * 1e3:.2f}" for k, v in ph.items())
+                      + f"); CPU {r['cpu_seconds']:.2f} s, of it the main thread "
+                      f"{r['main_cpu_seconds']:.2f} s", flush=True)
             if label != "serial" and "2 serial" in best and label != "2 serial":
                 # this configuration's speed-up over what two serial copies reached in the
                 # same round (the machine's capacity then): the share of it the split keeps
