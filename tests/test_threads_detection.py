@@ -140,3 +140,61 @@ def test_threaded_bed_runs_identical_for_1_and_2_threads():
     assert a.engine.rebuilds >= 1
     for name in ("position", "velocity", "angular_velocity"):
         np.testing.assert_array_equal(getattr(a.particles, name), getattr(b.particles, name))
+
+
+def _layout_oracle(e, n):
+    """thread_layout's phase test and gather count from the pair list, in NumPy: each of the
+    8 chunks of the list sets its bit on both particles of its pairs."""
+    h = e.history()
+    pi, pj = h["pair_i"], h["pair_j"]
+    P = len(pi)
+    mask = np.zeros(n, np.int64)
+    for ch in range(8):
+        k0, k1 = P * ch // 8, P * (ch + 1) // 8
+        np.bitwise_or.at(mask, pi[k0:k1], 1 << ch)
+        np.bitwise_or.at(mask, pj[k0:k1], 1 << ch)
+    ev, od = mask & 0x55, mask & 0xAA
+    phased = not np.any((ev & (ev - 1)) | (od & (od - 1)))
+    return phased, 0 if phased else int(np.count_nonzero(mask & 0xFE))
+
+
+def _layer(threads):
+    """A monolayer of 4800 spheres on a floor in lattice order: the pair list runs along the
+    particle order, so the 8 chunks of the fast path touch disjoint particles per parity."""
+    sp = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(), tangential=laws.SlidingFriction())
+    s = sp.add("g", 2500.0)
+    sp["g", "g"] = laws.LinearViscoelastic.from_collision(tc=2e-4, e=0.7, mass=s.mass(1e-3)) | {
+        "mu": 0.4}
+    sim = pydpm.Simulation(sp, gravity=(0, 0, -9.81), domain=((0, 0, 0), (0.2, 0.15, 0.01)),
+                           threads=threads)
+    sim.add_wall(pydpm.InfinitePlane((0, 0, 1), (0, 0, 0), species="g"))
+    g = (np.arange(80) + 0.5) * 2.05e-3
+    h = (np.arange(60) + 0.5) * 2.05e-3
+    x = np.array([(a, b, 1.0e-3) for b in h for a in g])
+    sim.particles.add_many(x, np.full(len(x), 1e-3), species="g")
+    sim.run(steps=1, progress=False)
+    return sim
+
+
+@pytest.mark.parametrize("case", ["layer", "bed", "shuffled"])
+def test_threaded_chunk_layout_matches_oracle(case):
+    """_ensure_threads (parallel from 4096 particles: the chunks' bits by atomic OR) finds the
+    same phase layout and gather list size as a NumPy oracle, for 1, 2 and 3 threads."""
+    sim = _layer(2) if case == "layer" else _bed(2)
+    shuffle = case == "shuffled"
+    if shuffle:
+        sim.particles.reorder(np.random.default_rng(1).permutation(sim.particles.n))
+    e = sim.engine
+    e.rebuild()
+    want = _layout_oracle(e, e.n)
+    if shuffle:
+        assert want[0] is False and want[1] > e.n // 2
+    if case == "layer":
+        assert want == (True, 0) and e.npairs > 5000
+    for th in (1, 2, 3):
+        e.set_threads(th)
+        e._ensure_threads()
+        lay = e.thread_layout()
+        assert (lay["phased"], lay["gathered"]) == want
+    sim.run(steps=5, progress=False)                 # and the force pass runs with it
+    assert np.isfinite(sim.particles.velocity).all()

@@ -1614,7 +1614,28 @@ cdef class Engine:
         cdef int[::1] tl = self.touch_list
         cdef const int* pi = &self.pi[0] if P else NULL
         cdef const int* pj = &self.pj[0] if P else NULL
-        with nogil:
+        cdef int nth = self.threads, split2 = 0
+        cdef unsigned char* ptm = &tm[0]
+        if n >= 2 * RB_MIN:
+            # in parallel: the chunks' bits by atomic OR, then the phase test per particle;
+            # the touch list (only used when not phased) in order, serially
+            with nogil:
+                for i in prange(n, schedule="static", num_threads=nth):
+                    ptm[i] = 0
+                for ch in prange(FAST_CHUNKS, schedule="dynamic", chunksize=1,
+                                 num_threads=nth):
+                    touch_chunk(pi, pj, (P * ch) // FAST_CHUNKS, (P * (ch + 1)) // FAST_CHUNKS,
+                                <unsigned char>(1 << ch), ptm)
+                for i in prange(n, schedule="static", num_threads=nth):
+                    split2 += two_in_phase(ptm[i])
+                if split2:
+                    phased = False
+                    for i in range(n):
+                        if tm[i] & 0xFE:
+                            tl[nt] = <int>i
+                            nt += 1
+        else:
+          with nogil:
             for i in range(n):
                 tm[i] = 0
             for ch in range(FAST_CHUNKS):
@@ -3974,3 +3995,45 @@ cdef int merge_range(const int* opi, const int* opj, const long long* okey, cons
             for r in range(hs):
                 nh[b * nstride + r] = oh[c * ostride + r]
     return 0
+
+
+# ---- _ensure_threads in parallel (from 2 RB_MIN particles)
+
+cdef extern from *:
+    """
+    static inline void pydpm_or_u8(unsigned char *p, unsigned char b)
+    {
+    #if defined(__GNUC__)
+        __atomic_fetch_or(p, b, __ATOMIC_RELAXED);
+    #elif defined(_OPENMP)
+        #pragma omp atomic
+        *p |= b;
+    #else
+        *p |= b;
+    #endif
+    }
+    """
+    void pydpm_or_u8(unsigned char* p, unsigned char b) noexcept nogil
+
+
+cdef void touch_chunk(const int* pi, const int* pj, Py_ssize_t k0, Py_ssize_t k1,
+                      unsigned char bit, unsigned char* tm) noexcept nogil:
+    # the chunk's bit on both particles of its pairs (atomic: chunks share particles); a
+    # particle's bit already set is not written again (most are: the list follows i)
+    cdef Py_ssize_t k
+    cdef int a, b, last = -1
+    for k in range(k0, k1):
+        a = pi[k]
+        b = pj[k]
+        if a != last:
+            if not (tm[a] & bit):
+                pydpm_or_u8(&tm[a], bit)
+            last = a
+        if not (tm[b] & bit):
+            pydpm_or_u8(&tm[b], bit)
+
+
+cdef inline int two_in_phase(unsigned char m) noexcept nogil:
+    # 1 if two even or two odd chunks touch the particle (the phases would collide)
+    cdef unsigned char ev = m & 0x55, od = m & 0xAA
+    return 1 if ((ev & (ev - 1)) or (od & (od - 1))) else 0
