@@ -31,6 +31,11 @@ phase (engine.rebuild_phases: prepare, detector build, pair search, pair list an
 wall candidates, finish), and the CPU seconds of the process and of its main thread (under
 load, their ratio shows how much of the work the second thread took).
 
+--quiet-pairs K (instead of the rounds) runs K pairs of serial and threads=2, each pair
+after >= 90 % idle over 3 s, and measures for each run the CPU that other processes used
+meanwhile (machine busy time from /proc/stat less the run's own CPU); the median counts the
+pairs where neither run had more than 0.1 core of other work beside it.
+
 --rebalance-compare adds ``mpirun -n 2`` with the cut fixed at its first position (no dynamic
 re-balancing), to measure what moving the cut buys where the particles drift (S1 settles).
 
@@ -255,6 +260,72 @@ def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False):
     raise RuntimeError(f"{' '.join(cmd)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
 
 
+def _cpu_stat():
+    """(busy, total) jiffies of the whole machine (/proc/stat)."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return sum(v) - v[3] - v[4], sum(v)
+
+
+def _wait_quiet(secs=3.0, limit=900.0, idle=0.9):
+    """Wait until the machine was >= idle idle over `secs` seconds (at most `limit` seconds).
+    Returns the seconds waited, or None on time-out."""
+    t0 = time.time()
+    while time.time() - t0 < limit:
+        b0, s0 = _cpu_stat()
+        time.sleep(secs)
+        b1, s1 = _cpu_stat()
+        if 1.0 - (b1 - b0) / max(s1 - s0, 1) >= idle:
+            return time.time() - t0
+    return None
+
+
+def _measured(scene, steps, **kw):
+    """launch() plus the CPU that other processes used meanwhile, in cores (the machine's busy
+    time less this run's own CPU, per second of the run)."""
+    hz = os.sysconf("SC_CLK_TCK")
+    b0, _ = _cpu_stat()
+    ru0 = os.times()
+    t0 = time.perf_counter()
+    r = launch(scene, steps, **kw)
+    el = time.perf_counter() - t0
+    b1, _ = _cpu_stat()
+    ru1 = os.times()
+    own = (ru1.children_user - ru0.children_user) + (ru1.children_system - ru0.children_system)
+    r["foreign_cores"] = max(0.0, ((b1 - b0) / hz - own) / el)
+    return r
+
+
+def quiet_pairs(scene, steps, pairs, threads=2, max_foreign=0.1):
+    """`pairs` A/B pairs (serial, then threads=k), each pair started after a quiet spell; per
+    run the CPU other processes used meanwhile (cores). Prints every pair's ratio and the
+    median over the pairs where neither run shared the machine with more than max_foreign
+    cores of other work."""
+    print(f"# quiet pairs: {scene}, {steps} steps, serial vs threads={threads}", flush=True)
+    kept = []
+    for k in range(pairs):
+        w = _wait_quiet()
+        if w is None:
+            print("#   no quiet spell within 15 min: stop", flush=True)
+            break
+        ser = _measured(scene, steps, threads=0)
+        thr = _measured(scene, steps, threads=threads)
+        ratio = ser["seconds"] / thr["seconds"]
+        clean = max(ser["foreign_cores"], thr["foreign_cores"]) <= max_foreign
+        if clean:
+            kept.append(ratio)
+        print(f"  pair {k + 1} at {time.strftime('%H:%M:%S', time.gmtime())} (waited {w:.0f} s, "
+              f"load {os.getloadavg()[0]:.2f}): serial {ser['seconds']:.3f} s (other work "
+              f"{ser['foreign_cores']:.2f} cores), threads={threads} {thr['seconds']:.3f} s "
+              f"(other work {thr['foreign_cores']:.2f} cores; rebuilds "
+              f"{thr.get('rebuild_seconds', 0):.3f} s against {ser.get('rebuild_seconds', 0):.3f} s)"
+              f": {ratio:.2f}x{'' if clean else ' (shared: not counted)'}", flush=True)
+    if kept:
+        print(f"# {scene}: threads={threads} / serial over {len(kept)} clean pairs: "
+              f"{'/'.join(f'{x:.2f}' for x in kept)}, median {np.median(kept):.2f}", flush=True)
+    return kept
+
+
 def model(n_rank, band, d, phi, c, L, B, K, faces=6):
     l = (n_rank * np.pi * d ** 3 / (6 * phi)) ** (1 / 3)
     if faces == 6:
@@ -281,10 +352,18 @@ def main(argv=None):
     ap.add_argument("--no-mpi", action="store_true")
     ap.add_argument("--repeat", type=int, default=1, help="rounds over the configurations "
                     "(interleaved); each configuration keeps its fastest")
+    ap.add_argument("--quiet-pairs", type=int, default=0, metavar="K",
+                    help="instead: K pairs (serial, threads=2), each after a quiet spell, with "
+                         "the CPU other processes used during each run")
     a = ap.parse_args(argv)
     if a.worker:
         a.steps = a.steps or 200
         return worker(a)
+    if a.quiet_pairs:
+        for scene in a.scenes.split(","):
+            steps = a.steps or (2000 if scene in ("s1", "d1", "le1") else 400)
+            quiet_pairs(scene, steps, a.quiet_pairs)
+        return None
     have_mpi = shutil.which("mpirun") is not None and not a.no_mpi
     print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
     print(f"# load average before: {os.getloadavg()}")
