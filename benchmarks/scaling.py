@@ -34,7 +34,8 @@ load, their ratio shows how much of the work the second thread took).
 --quiet-pairs K (instead of the rounds) runs K pairs of serial and threads=2, each pair
 after >= 90 % idle over 3 s, and measures for each run the CPU that other processes used
 meanwhile (machine busy time from /proc/stat less the run's own CPU); the median counts the
-pairs where neither run had more than 0.1 core of other work beside it.
+pairs where no run had more than 0.1 core of other work beside it; --wait-policies
+passive,active runs the threaded configuration once under each OpenMP wait policy per pair.
 
 --rebalance-compare adds ``mpirun -n 2`` with the cut fixed at its first position (no dynamic
 re-balancing), to measure what moving the cut buys where the particles drift (S1 settles).
@@ -219,7 +220,7 @@ def _timed(a, sim, n):
     print("RESULT " + json.dumps(res), flush=True)
 
 
-def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False):
+def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False, policy=None):
     """One configuration in its own process (under mpirun for ranks); pair=True runs two
     serial processes at the same time (the machine's capacity for two independent copies
     of the serial work: 2 x serial time / their time is the best any 2-way split of this
@@ -230,6 +231,8 @@ def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False):
         cmd += ["--rebalance", str(rebalance)]
     env = dict(os.environ)
     env["OMP_NUM_THREADS"] = str(max(threads, 1))
+    if policy is not None:
+        env["OMP_WAIT_POLICY"] = policy
     env.setdefault("OMP_WAIT_POLICY", "passive")
     # NumPy's OpenBLAS threads spin after a BLAS call and take CPU from the engine's threads
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -296,33 +299,41 @@ def _measured(scene, steps, **kw):
     return r
 
 
-def quiet_pairs(scene, steps, pairs, threads=2, max_foreign=0.1):
-    """`pairs` A/B pairs (serial, then threads=k), each pair started after a quiet spell; per
-    run the CPU other processes used meanwhile (cores). Prints every pair's ratio and the
-    median over the pairs where neither run shared the machine with more than max_foreign
-    cores of other work."""
-    print(f"# quiet pairs: {scene}, {steps} steps, serial vs threads={threads}", flush=True)
-    kept = []
+def quiet_pairs(scene, steps, pairs, threads=2, max_foreign=0.1, policies=("passive",)):
+    """`pairs` A/B pairs (serial, then threads=k under each OpenMP wait policy), each pair
+    started after a quiet spell; per run the CPU other processes used meanwhile (cores).
+    Prints every pair's ratios and their medians over the pairs where no run shared the
+    machine with more than max_foreign cores of other work."""
+    print(f"# quiet pairs: {scene}, {steps} steps, serial vs threads={threads} "
+          f"(OMP_WAIT_POLICY {', '.join(policies)})", flush=True)
+    kept = {p: [] for p in policies}
     for k in range(pairs):
         w = _wait_quiet()
         if w is None:
             print("#   no quiet spell within 15 min: stop", flush=True)
             break
         ser = _measured(scene, steps, threads=0)
-        thr = _measured(scene, steps, threads=threads)
-        ratio = ser["seconds"] / thr["seconds"]
-        clean = max(ser["foreign_cores"], thr["foreign_cores"]) <= max_foreign
-        if clean:
-            kept.append(ratio)
+        thr = {}
+        for pol in policies:
+            thr[pol] = _measured(scene, steps, threads=threads, policy=pol)
+        clean = max([ser["foreign_cores"]] + [t["foreign_cores"] for t in thr.values()]) \
+            <= max_foreign
+        parts = []
+        for pol, t in thr.items():
+            ratio = ser["seconds"] / t["seconds"]
+            if clean:
+                kept[pol].append(ratio)
+            parts.append(f"{pol} {t['seconds']:.3f} s ({ratio:.2f}x; other work "
+                         f"{t['foreign_cores']:.2f} cores; rebuilds {t.get('rebuild_seconds', 0):.3f} s)")
         print(f"  pair {k + 1} at {time.strftime('%H:%M:%S', time.gmtime())} (waited {w:.0f} s, "
               f"load {os.getloadavg()[0]:.2f}): serial {ser['seconds']:.3f} s (other work "
-              f"{ser['foreign_cores']:.2f} cores), threads={threads} {thr['seconds']:.3f} s "
-              f"(other work {thr['foreign_cores']:.2f} cores; rebuilds "
-              f"{thr.get('rebuild_seconds', 0):.3f} s against {ser.get('rebuild_seconds', 0):.3f} s)"
-              f": {ratio:.2f}x{'' if clean else ' (shared: not counted)'}", flush=True)
-    if kept:
-        print(f"# {scene}: threads={threads} / serial over {len(kept)} clean pairs: "
-              f"{'/'.join(f'{x:.2f}' for x in kept)}, median {np.median(kept):.2f}", flush=True)
+              f"{ser['foreign_cores']:.2f} cores; rebuilds {ser.get('rebuild_seconds', 0):.3f} s)"
+              f", threads={threads}: " + ", ".join(parts) +
+              ("" if clean else " (shared: not counted)"), flush=True)
+    for pol, v in kept.items():
+        if v:
+            print(f"# {scene}: threads={threads} ({pol}) / serial over {len(v)} clean pairs: "
+                  f"{'/'.join(f'{x:.2f}' for x in v)}, median {np.median(v):.2f}", flush=True)
     return kept
 
 
@@ -355,6 +366,9 @@ def main(argv=None):
     ap.add_argument("--quiet-pairs", type=int, default=0, metavar="K",
                     help="instead: K pairs (serial, threads=2), each after a quiet spell, with "
                          "the CPU other processes used during each run")
+    ap.add_argument("--wait-policies", default="passive",
+                    help="--quiet-pairs: OMP_WAIT_POLICY values for the threaded runs of each "
+                         "pair (comma-separated: passive, active)")
     a = ap.parse_args(argv)
     if a.worker:
         a.steps = a.steps or 200
@@ -362,7 +376,7 @@ def main(argv=None):
     if a.quiet_pairs:
         for scene in a.scenes.split(","):
             steps = a.steps or (2000 if scene in ("s1", "d1", "le1") else 400)
-            quiet_pairs(scene, steps, a.quiet_pairs)
+            quiet_pairs(scene, steps, a.quiet_pairs, policies=tuple(a.wait_policies.split(",")))
         return None
     have_mpi = shutil.which("mpirun") is not None and not a.no_mpi
     print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
