@@ -25,6 +25,18 @@ checked against the measured two-rank figures and extrapolated to 10^8 particles
 --repeat K runs K interleaved rounds over the configurations; each speed-up is printed as
 best-of (fastest round of each) and as the median over rounds of serial round k / round k.
 
+For the runs in one process (serial, threads) the fastest round also prints its candidate-list
+rebuilds: their count, wall seconds (share of the run) and the seconds per rebuild of each
+phase (engine.rebuild_phases: prepare, detector build, pair search, pair list and history,
+wall candidates, finish), and the CPU seconds of the process and of its main thread (under
+load, their ratio shows how much of the work the second thread took).
+
+--quiet-pairs K (instead of the rounds) runs K pairs of serial and threads=2, each pair
+after >= 90 % idle over 3 s, and measures for each run the CPU that other processes used
+meanwhile (machine busy time from /proc/stat less the run's own CPU); the median counts the
+pairs where no run had more than 0.1 core of other work beside it; --wait-policies
+passive,active runs the threaded configuration once under each OpenMP wait policy per pair.
+
 --rebalance-compare adds ``mpirun -n 2`` with the cut fixed at its first position (no dynamic
 re-balancing), to measure what moving the cut buys where the particles drift (S1 settles).
 
@@ -166,19 +178,26 @@ def _timed(a, sim, n):
         ph0 = dict(par.phase)
         pc0 = dict(par.phase_cpu)
         fx0, fu0 = par.fast_exchanges, par.full_exchanges
+    sim.engine.rebuild_phases = None
+    rb0 = sim.engine.rebuilds
     t0 = time.perf_counter()
     c0 = time.process_time()
+    m0 = time.thread_time()
     sim.run(steps=a.steps, progress=False)
     if par is not None:
         par.comm.Barrier()
     el = time.perf_counter() - t0
     cpu = time.process_time() - c0
+    main_cpu = time.thread_time() - m0
+    phases = dict(sim.engine.rebuild_phases or {})
     if par is not None:
         cpu = par.allreduce(cpu, "max")
     res = dict(scene=a.scene, n=n, steps=a.steps, threads=a.threads,
                ranks=par.size if par is not None else 1, mpi=bool(a.mpi), seconds=el,
                cpu_seconds=cpu,
-               us=el / (a.steps * n) * 1e6, ke=sim.energies()["kinetic"])
+               us=el / (a.steps * n) * 1e6, ke=sim.energies()["kinetic"],
+               main_cpu_seconds=main_cpu, rebuilds=sim.engine.rebuilds - rb0,
+               rebuild_seconds=sum(phases.values()), rebuild_phases=phases)
     if par is not None:
         g = par.allreduce(float(par.nghost))
         res.update(ghosts_per_rank=g / par.size,
@@ -201,7 +220,7 @@ def _timed(a, sim, n):
     print("RESULT " + json.dumps(res), flush=True)
 
 
-def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False):
+def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False, policy=None):
     """One configuration in its own process (under mpirun for ranks); pair=True runs two
     serial processes at the same time (the machine's capacity for two independent copies
     of the serial work: 2 x serial time / their time is the best any 2-way split of this
@@ -212,6 +231,8 @@ def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False):
         cmd += ["--rebalance", str(rebalance)]
     env = dict(os.environ)
     env["OMP_NUM_THREADS"] = str(max(threads, 1))
+    if policy is not None:
+        env["OMP_WAIT_POLICY"] = policy
     env.setdefault("OMP_WAIT_POLICY", "passive")
     # NumPy's OpenBLAS threads spin after a BLAS call and take CPU from the engine's threads
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -242,6 +263,80 @@ def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False):
     raise RuntimeError(f"{' '.join(cmd)} failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
 
 
+def _cpu_stat():
+    """(busy, total) jiffies of the whole machine (/proc/stat)."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return sum(v) - v[3] - v[4], sum(v)
+
+
+def _wait_quiet(secs=3.0, limit=900.0, idle=0.9):
+    """Wait until the machine was >= idle idle over `secs` seconds (at most `limit` seconds).
+    Returns the seconds waited, or None on time-out."""
+    t0 = time.time()
+    while time.time() - t0 < limit:
+        b0, s0 = _cpu_stat()
+        time.sleep(secs)
+        b1, s1 = _cpu_stat()
+        if 1.0 - (b1 - b0) / max(s1 - s0, 1) >= idle:
+            return time.time() - t0
+    return None
+
+
+def _measured(scene, steps, **kw):
+    """launch() plus the CPU that other processes used meanwhile, in cores (the machine's busy
+    time less this run's own CPU, per second of the run)."""
+    hz = os.sysconf("SC_CLK_TCK")
+    b0, _ = _cpu_stat()
+    ru0 = os.times()
+    t0 = time.perf_counter()
+    r = launch(scene, steps, **kw)
+    el = time.perf_counter() - t0
+    b1, _ = _cpu_stat()
+    ru1 = os.times()
+    own = (ru1.children_user - ru0.children_user) + (ru1.children_system - ru0.children_system)
+    r["foreign_cores"] = max(0.0, ((b1 - b0) / hz - own) / el)
+    return r
+
+
+def quiet_pairs(scene, steps, pairs, threads=2, max_foreign=0.1, policies=("passive",)):
+    """`pairs` A/B pairs (serial, then threads=k under each OpenMP wait policy), each pair
+    started after a quiet spell; per run the CPU other processes used meanwhile (cores).
+    Prints every pair's ratios and their medians over the pairs where no run shared the
+    machine with more than max_foreign cores of other work."""
+    print(f"# quiet pairs: {scene}, {steps} steps, serial vs threads={threads} "
+          f"(OMP_WAIT_POLICY {', '.join(policies)})", flush=True)
+    kept = {p: [] for p in policies}
+    for k in range(pairs):
+        w = _wait_quiet()
+        if w is None:
+            print("#   no quiet spell within 15 min: stop", flush=True)
+            break
+        ser = _measured(scene, steps, threads=0)
+        thr = {}
+        for pol in policies:
+            thr[pol] = _measured(scene, steps, threads=threads, policy=pol)
+        clean = max([ser["foreign_cores"]] + [t["foreign_cores"] for t in thr.values()]) \
+            <= max_foreign
+        parts = []
+        for pol, t in thr.items():
+            ratio = ser["seconds"] / t["seconds"]
+            if clean:
+                kept[pol].append(ratio)
+            parts.append(f"{pol} {t['seconds']:.3f} s ({ratio:.2f}x; other work "
+                         f"{t['foreign_cores']:.2f} cores; rebuilds {t.get('rebuild_seconds', 0):.3f} s)")
+        print(f"  pair {k + 1} at {time.strftime('%H:%M:%S', time.gmtime())} (waited {w:.0f} s, "
+              f"load {os.getloadavg()[0]:.2f}): serial {ser['seconds']:.3f} s (other work "
+              f"{ser['foreign_cores']:.2f} cores; rebuilds {ser.get('rebuild_seconds', 0):.3f} s)"
+              f", threads={threads}: " + ", ".join(parts) +
+              ("" if clean else " (shared: not counted)"), flush=True)
+    for pol, v in kept.items():
+        if v:
+            print(f"# {scene}: threads={threads} ({pol}) / serial over {len(v)} clean pairs: "
+                  f"{'/'.join(f'{x:.2f}' for x in v)}, median {np.median(v):.2f}", flush=True)
+    return kept
+
+
 def model(n_rank, band, d, phi, c, L, B, K, faces=6):
     l = (n_rank * np.pi * d ** 3 / (6 * phi)) ** (1 / 3)
     if faces == 6:
@@ -268,10 +363,21 @@ def main(argv=None):
     ap.add_argument("--no-mpi", action="store_true")
     ap.add_argument("--repeat", type=int, default=1, help="rounds over the configurations "
                     "(interleaved); each configuration keeps its fastest")
+    ap.add_argument("--quiet-pairs", type=int, default=0, metavar="K",
+                    help="instead: K pairs (serial, threads=2), each after a quiet spell, with "
+                         "the CPU other processes used during each run")
+    ap.add_argument("--wait-policies", default="passive",
+                    help="--quiet-pairs: OMP_WAIT_POLICY values for the threaded runs of each "
+                         "pair (comma-separated: passive, active)")
     a = ap.parse_args(argv)
     if a.worker:
         a.steps = a.steps or 200
         return worker(a)
+    if a.quiet_pairs:
+        for scene in a.scenes.split(","):
+            steps = a.steps or (2000 if scene in ("s1", "d1", "le1") else 400)
+            quiet_pairs(scene, steps, a.quiet_pairs, policies=tuple(a.wait_policies.split(",")))
+        return None
     have_mpi = shutil.which("mpirun") is not None and not a.no_mpi
     print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
     print(f"# load average before: {os.getloadavg()}")
@@ -323,6 +429,13 @@ def main(argv=None):
                   f"{'/'.join(f'{x:.2f}' for x in r['round_speedups'])}, median "
                   f"{r['median_speedup']:.2f})  "
                   f"CPU-time speed-up {r['cpu_speedup']:.2f}{extra}", flush=True)
+            if r.get("rebuilds") and not r.get("mpi") and label != "2 serial":
+                ph = r["rebuild_phases"]
+                print(f"    {r['rebuilds']} rebuilds, {r['rebuild_seconds']:.3f} s "
+                      f"({r['rebuild_seconds'] / r['seconds']:.0%} of the run; per rebuild ms: "
+                      + ", ".join(f"{k} {v / r['rebuilds'] * 1e3:.2f}" for k, v in ph.items())
+                      + f"); CPU {r['cpu_seconds']:.2f} s, of it the main thread "
+                      f"{r['main_cpu_seconds']:.2f} s", flush=True)
             if label != "serial" and "2 serial" in best and label != "2 serial":
                 # this configuration's speed-up over what two serial copies reached in the
                 # same round (the machine's capacity then): the share of it the split keeps

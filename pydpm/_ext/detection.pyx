@@ -18,6 +18,7 @@
 from libc.math cimport floor
 from libc.stdlib cimport malloc, realloc, free
 from libc.string cimport memcpy
+from cython.parallel cimport prange
 
 import numpy as np
 
@@ -301,51 +302,61 @@ cdef void own_level(int lev, const double* sx, const int* sidx, const long long*
     # neighbour cells: (+1,0,0), the row (-1..1, +1, 0) and, in 3D, the rows (-1..1, -1..1, +1).
     # Adjacent cells need no nearest-image test when an axis has >= 3 cells: a separation
     # below the cell width cannot come from the other image (box >= 3 cells).
+    own_rows(lev, 0, nc[3 * lev + 1] * nc[3 * lev + 2], sx, sidx, cstart, cell0, nc, mode, dim,
+             bx, b)
+
+
+cdef void own_rows(int lev, Py_ssize_t r0, Py_ssize_t r1, const double* sx, const int* sidx,
+                   const long long* cstart, const long long* cell0, const long long* nc,
+                   const int* mode, int dim, const Box* bx, PairBuf* b) noexcept nogil:
+    # own_level for the rows r0 <= cz * ny + cy < r1 of cells along x (in the same order:
+    # the rows' pairs in turn are the whole level's)
     cdef Py_ssize_t nx = nc[3 * lev], ny = nc[3 * lev + 1], nz = nc[3 * lev + 2]
     cdef int mx = mode[3 * lev], my = mode[3 * lev + 1], mz = mode[3 * lev + 2]
     cdef Py_ssize_t base = cell0[lev]
-    cdef Py_ssize_t cx, cy, cz, c, a0, a1, k, ty, tz, row, t1
+    cdef Py_ssize_t cx, cy, cz, c, a0, a1, k, ty, tz, row, t1, rr
     cdef Py_ssize_t sxg[6]
     cdef int nsx, t, oy, oz, kx, ky, kz
     cdef int ownk = UNKNOWN if (mx == 2 or my == 2 or mz == 2) else 0
-    for cz in range(nz):
-        for cy in range(ny):
-            row = base + (cz * ny + cy) * nx
-            for cx in range(nx):
-                c = row + cx
-                a0 = cstart[c]
-                a1 = cstart[c + 1]
-                if a0 == a1:
-                    continue
-                # own cell
+    for rr in range(r0, r1):
+        cz = rr // ny
+        cy = rr - cz * ny
+        row = base + rr * nx
+        for cx in range(nx):
+            c = row + cx
+            a0 = cstart[c]
+            a1 = cstart[c + 1]
+            if a0 == a1:
+                continue
+            # own cell
+            for k in range(a0, a1):
+                scan(sx + 4 * k, sidx[k], sx, sidx, k + 1, a1, ownk, ownk, ownk, bx, b)
+            # (+1, 0, 0)
+            t1 = neighbour(cx, 1, nx, mx, &kx)
+            if t1 >= 0:
+                ky = UNKNOWN if my == 2 else 0
+                kz = UNKNOWN if mz == 2 else 0
                 for k in range(a0, a1):
-                    scan(sx + 4 * k, sidx[k], sx, sidx, k + 1, a1, ownk, ownk, ownk, bx, b)
-                # (+1, 0, 0)
-                t1 = neighbour(cx, 1, nx, mx, &kx)
-                if t1 >= 0:
-                    ky = UNKNOWN if my == 2 else 0
-                    kz = UNKNOWN if mz == 2 else 0
-                    for k in range(a0, a1):
-                        scan(sx + 4 * k, sidx[k], sx, sidx, cstart[row + t1],
-                             cstart[row + t1 + 1], kx, ky, kz, bx, b)
-                nsx = segments(cx - 1, cx + 1, nx, mx, sxg)
-                # forward rows: (oy, oz) = (1, 0), and in 3D (-1, 1), (0, 1), (1, 1)
-                for oz in range(0, 2 if dim == 3 else 1):
-                    tz = neighbour(cz, oz, nz, mz, &kz)
-                    if tz < 0:
+                    scan(sx + 4 * k, sidx[k], sx, sidx, cstart[row + t1],
+                         cstart[row + t1 + 1], kx, ky, kz, bx, b)
+            nsx = segments(cx - 1, cx + 1, nx, mx, sxg)
+            # forward rows: (oy, oz) = (1, 0), and in 3D (-1, 1), (0, 1), (1, 1)
+            for oz in range(0, 2 if dim == 3 else 1):
+                tz = neighbour(cz, oz, nz, mz, &kz)
+                if tz < 0:
+                    continue
+                for oy in range(-1, 2):
+                    if oz == 0 and oy != 1:
                         continue
-                    for oy in range(-1, 2):
-                        if oz == 0 and oy != 1:
-                            continue
-                        ty = neighbour(cy, oy, ny, my, &ky)
-                        if ty < 0:
-                            continue
-                        t1 = base + (tz * ny + ty) * nx
-                        for t in range(nsx):
-                            for k in range(a0, a1):
-                                scan(sx + 4 * k, sidx[k], sx, sidx, cstart[t1 + sxg[3 * t]],
-                                     cstart[t1 + sxg[3 * t + 1] + 1], <int> sxg[3 * t + 2],
-                                     ky, kz, bx, b)
+                    ty = neighbour(cy, oy, ny, my, &ky)
+                    if ty < 0:
+                        continue
+                    t1 = base + (tz * ny + ty) * nx
+                    for t in range(nsx):
+                        for k in range(a0, a1):
+                            scan(sx + 4 * k, sidx[k], sx, sidx, cstart[t1 + sxg[3 * t]],
+                                 cstart[t1 + sxg[3 * t + 1] + 1], <int> sxg[3 * t + 2],
+                                 ky, kz, bx, b)
 
 
 cdef void box_init(Box* bx, const double* L, const unsigned char* periodic, int dim) noexcept nogil:
@@ -536,6 +547,236 @@ def bin_sort(const double[:, ::1] pos, const double[::1] reach, const int[::1] l
             sidx[dst] = <int> (i + index_offset)
 
 
+# ---- threaded forms of the build passes (threads >= 1): the same results
+
+
+cdef void summarize_range(const double[:, ::1] pos, const double[::1] reach, Py_ssize_t i0,
+                          Py_ssize_t i1, double* out, Py_ssize_t* bad) noexcept nogil:
+    cdef Py_ssize_t i, badp = 0, badr = 0
+    cdef int a
+    cdef double v
+    cdef double o[8]
+    for a in range(3):
+        o[a] = 1e308
+        o[3 + a] = -1e308
+    o[6] = 1e308
+    o[7] = -1e308
+    for i in range(i0, i1):
+        for a in range(3):
+            v = pos[i, a]
+            if not (v - v == 0.0):
+                badp += 1
+            if v < o[a]:
+                o[a] = v
+            if v > o[3 + a]:
+                o[3 + a] = v
+        v = reach[i]
+        if not (v - v == 0.0):
+            badr += 1
+        if v < o[6]:
+            o[6] = v
+        if v > o[7]:
+            o[7] = v
+    for a in range(8):
+        out[a] = o[a]
+    bad[0] = badp
+    bad[1] = badr
+
+
+def summarize_threaded(const double[:, ::1] pos, const double[::1] reach, double[::1] out,
+                       int threads):
+    """summarize with OpenMP threads: the same result (minima, maxima and counts)."""
+    cdef Py_ssize_t n = pos.shape[0], badp = 0, badr = 0
+    cdef int nch = 4 * threads, ch, a
+    part = np.empty((nch, 8))
+    bads = np.zeros((nch, 2), np.intp)
+    cdef double[:, ::1] vp = part
+    cdef Py_ssize_t[:, ::1] vb = bads
+    with nogil:
+        for ch in prange(nch, schedule="dynamic", chunksize=1, num_threads=threads):
+            summarize_range(pos, reach, (n * ch) // nch, (n * (ch + 1)) // nch, &vp[ch, 0],
+                            &vb[ch, 0])
+        for a in range(3):
+            out[a] = 1e308
+            out[3 + a] = -1e308
+        out[6] = 1e308
+        out[7] = -1e308
+        for ch in range(nch):
+            badp += vb[ch, 0]
+            badr += vb[ch, 1]
+            for a in range(3):
+                if vp[ch, a] < out[a]:
+                    out[a] = vp[ch, a]
+                if vp[ch, 3 + a] > out[3 + a]:
+                    out[3 + a] = vp[ch, 3 + a]
+            if vp[ch, 6] < out[6]:
+                out[6] = vp[ch, 6]
+            if vp[ch, 7] > out[7]:
+                out[7] = vp[ch, 7]
+    return badp, badr
+
+
+cdef void classify_range(const double[:, ::1] pos, const double[::1] reach,
+                         const double[::1] sizes, int[::1] level, Py_ssize_t i0, Py_ssize_t i1,
+                         long long* count, double* maxr, double* bounds, int dim) noexcept nogil:
+    # classify for rows i0..i1: level[i]; this range's counts, largest reach and bounds
+    cdef Py_ssize_t i
+    cdef int L = sizes.shape[0], l, a
+    cdef double d
+    cdef long long cnt[32]
+    cdef double mr[32]
+    cdef double bd[6]
+    for l in range(L):
+        cnt[l] = 0
+        mr[l] = 0.0
+    for a in range(3):
+        bd[a] = 1e308
+        bd[3 + a] = -1e308
+    for i in range(i0, i1):
+        d = 2.0 * reach[i]
+        l = 0
+        while l < L - 1 and sizes[l] < d:
+            l += 1
+        level[i] = l
+        cnt[l] += 1
+        if reach[i] > mr[l]:
+            mr[l] = reach[i]
+        for a in range(dim):
+            if pos[i, a] < bd[a]:
+                bd[a] = pos[i, a]
+            if pos[i, a] > bd[3 + a]:
+                bd[3 + a] = pos[i, a]
+    for l in range(L):
+        count[l] = cnt[l]
+        maxr[l] = mr[l]
+    for a in range(6):
+        bounds[a] = bd[a]
+
+
+def classify_threaded(const double[:, ::1] pos, const double[::1] reach,
+                      const double[::1] sizes, int[::1] level, long long[::1] count,
+                      double[::1] maxr, double[:, ::1] bounds, int dim, int threads):
+    """classify with OpenMP threads (at most 32 levels): the same result."""
+    cdef Py_ssize_t n = pos.shape[0]
+    cdef int L = sizes.shape[0], nch = 4 * threads, ch, l, a
+    if L > 32:
+        raise ValueError("at most 32 levels")
+    pc = np.zeros((nch, L), np.int64)
+    pm = np.zeros((nch, L))
+    pb = np.zeros((nch, 6))
+    cdef long long[:, ::1] vc = pc
+    cdef double[:, ::1] vm = pm, vb = pb
+    with nogil:
+        for ch in prange(nch, schedule="dynamic", chunksize=1, num_threads=threads):
+            classify_range(pos, reach, sizes, level, (n * ch) // nch, (n * (ch + 1)) // nch,
+                           &vc[ch, 0], &vm[ch, 0], &vb[ch, 0], dim)
+        for l in range(L):
+            count[l] = 0
+            maxr[l] = 0.0
+        for a in range(3):
+            bounds[0, a] = 1e308
+            bounds[1, a] = -1e308
+        for ch in range(nch):
+            for l in range(L):
+                count[l] += vc[ch, l]
+                if vm[ch, l] > maxr[l]:
+                    maxr[l] = vm[ch, l]
+            for a in range(dim):
+                if vb[ch, a] < bounds[0, a]:
+                    bounds[0, a] = vb[ch, a]
+                if vb[ch, 3 + a] > bounds[1, a]:
+                    bounds[1, a] = vb[ch, 3 + a]
+
+
+def bin_sort_threaded(const double[:, ::1] pos, const double[::1] reach, const int[::1] level,
+                      const long long[::1] cell0, const long long[:, ::1] nc,
+                      const double[:, ::1] org, const double[:, ::1] w, long long[::1] key,
+                      long long[::1] cstart, double[:, ::1] sx, int[::1] sidx, int dim,
+                      int index_offset, int threads, long long[::1] fill):
+    """bin_sort with OpenMP threads: the same sort (particles of a cell in input order).
+
+    Keys in parallel; then each thread counts, and later places, the particles of its own
+    range of cells (reading every key, writing only its cells). fill (C,) is work space.
+    """
+    cdef Py_ssize_t n = pos.shape[0], C = cstart.shape[0] - 1, i, c, acc, v
+    cdef int t, nt = threads
+    cdef Py_ssize_t* cut = <Py_ssize_t*> malloc((nt + 1) * sizeof(Py_ssize_t))
+    if cut == NULL:
+        raise MemoryError("detection: cannot allocate the cell cuts")
+    with nogil:
+        for i in prange(n, schedule="static", num_threads=threads):
+            key[i] = cell_key(pos, i, level[i], cell0, nc, org, w, dim)
+        for t in prange(nt, schedule="static", chunksize=1, num_threads=threads):
+            count_cells(&key[0], n, (C * t) // nt, (C * (t + 1)) // nt, &cstart[0])
+        acc = 0
+        for c in range(C):
+            v = cstart[c]
+            cstart[c] = acc
+            acc = acc + v
+        cstart[C] = n
+        # cut the cells where the particles before them reach t n / nt
+        cut[0] = 0
+        c = 0
+        for t in range(1, nt):
+            while c < C and cstart[c] < (n * t) // nt:
+                c = c + 1
+            cut[t] = c
+        cut[nt] = C
+        for t in prange(nt, schedule="static", chunksize=1, num_threads=threads):
+            place_cells(pos, reach, &key[0], n, cut[t], cut[t + 1], &cstart[0], &fill[0], sx,
+                        sidx, dim, index_offset)
+    free(cut)
+
+
+cdef inline Py_ssize_t cell_key(const double[:, ::1] pos, Py_ssize_t i, int l,
+                                const long long[::1] cell0, const long long[:, ::1] nc,
+                                const double[:, ::1] org, const double[:, ::1] w,
+                                int dim) noexcept nogil:
+    # bin_sort's global cell key of particle i on level l
+    cdef Py_ssize_t ci[3]
+    cdef int a
+    for a in range(3):
+        if a < dim:
+            ci[a] = floor_idx((pos[i, a] - org[l, a]) / w[l, a])
+            if ci[a] < 0:
+                ci[a] = 0
+            elif ci[a] >= nc[l, a]:
+                ci[a] = nc[l, a] - 1
+        else:
+            ci[a] = 0
+    return cell0[l] + (ci[2] * nc[l, 1] + ci[1]) * nc[l, 0] + ci[0]
+
+
+cdef void count_cells(const long long* key, Py_ssize_t n, Py_ssize_t c0, Py_ssize_t c1,
+                      long long* cnt) noexcept nogil:
+    cdef Py_ssize_t i, c
+    for c in range(c0, c1):
+        cnt[c] = 0
+    for i in range(n):
+        c = key[i]
+        if c0 <= c < c1:
+            cnt[c] += 1
+
+
+cdef void place_cells(const double[:, ::1] pos, const double[::1] reach, const long long* key,
+                      Py_ssize_t n, Py_ssize_t c0, Py_ssize_t c1, const long long* cstart,
+                      long long* fill, double[:, ::1] sx, int[::1] sidx, int dim,
+                      int index_offset) noexcept nogil:
+    cdef Py_ssize_t i, c, dst
+    for c in range(c0, c1):
+        fill[c] = cstart[c]
+    for i in range(n):
+        c = key[i]
+        if c0 <= c < c1:
+            dst = fill[c]
+            fill[c] = dst + 1
+            sx[dst, 0] = pos[i, 0]
+            sx[dst, 1] = pos[i, 1]
+            sx[dst, 2] = pos[i, 2] if dim == 3 else 0.0
+            sx[dst, 3] = reach[i]
+            sidx[dst] = <int> (i + index_offset)
+
+
 def _modes(const long long[:, ::1] nc, const unsigned char[::1] periodic, int dim):
     # 0 open axis, 1 periodic with >= 3 cells (wrap), 2 periodic with < 3 cells
     L = nc.shape[0]
@@ -584,6 +825,209 @@ def grid_pairs(const double[:, ::1] sx, const int[::1] sidx, const long long[::1
                                         &cstart[0], &cell0[0], &nc[0, 0], &org[0, 0],
                                         &w[0, 0], &maxr[0], &mode[0, 0], dim, &bx, b)
     return finish_buffer(buffer, b)
+
+
+# --------------------------------------------------------------------------------------------
+# Threaded pair search: the serial search cut into work items (runs of cell rows of a level's
+# own-level sweep, runs of sorted particles of its cross-level queries), each into its own
+# buffer, concatenated in item order. The items follow the serial order, so the pair list is
+# the serial one whatever the thread count and the cuts.
+
+
+cdef struct Item:
+    int kind             # 0: own-level rows [a0, a1) of level lev; 1: cross-level queries of
+    int lev              #    the sorted particles [a0, a1) (all of level lev)
+    Py_ssize_t a0
+    Py_ssize_t a1
+
+
+cdef class PairBuffers:
+    """C pair buffers kept between calls, one per work item of the threaded pair search."""
+    cdef PairBuf* b
+    cdef int nb
+
+    def __cinit__(self):
+        self.b = NULL
+        self.nb = 0
+
+    cdef int reserve(self, int nb) except -1:
+        cdef int k
+        cdef PairBuf* nbp
+        if nb <= self.nb:
+            return 0
+        nbp = <PairBuf*> realloc(self.b, nb * sizeof(PairBuf))
+        if nbp == NULL:
+            raise MemoryError("detection: cannot allocate the pair buffers")
+        self.b = nbp
+        for k in range(self.nb, nb):
+            buf_init(&self.b[k], 1024)
+            if self.b[k].err:
+                buf_free(&self.b[k])
+                self.nb = k
+                raise MemoryError("detection: cannot allocate the pair buffers")
+        self.nb = nb
+        return 0
+
+    def __dealloc__(self):
+        cdef int k
+        for k in range(self.nb):
+            buf_free(&self.b[k])
+        free(self.b)
+
+    @property
+    def buffers(self):
+        """Number of buffers held (the most work items of a call so far)."""
+        return self.nb
+
+
+cdef inline void run_item(const Item* it, int nlev, int bottom_up, const double* sx,
+                          const int* sidx, const long long* cstart, const long long* lp0,
+                          const long long* cell0, const long long* nc, const double* org,
+                          const double* w, const double* maxr, const int* mode, int dim,
+                          const Box* bx, PairBuf* shared) noexcept nogil:
+    # (into a copy of the buffer's header on this thread's stack: the headers of the items
+    # share cache lines, and the scans update the count once per run of cells)
+    cdef Py_ssize_t p
+    cdef int k, l = it.lev
+    cdef PairBuf b = shared[0]
+    b.n = 0
+    b.err = 0
+    if it.kind == 0:
+        own_rows(l, it.a0, it.a1, sx, sidx, cstart, cell0, nc, mode, dim, bx, &b)
+    else:
+        for p in range(it.a0, it.a1):
+            for k in range(nlev):
+                if lp0[k + 1] == lp0[k]:
+                    continue
+                if (bottom_up == 0 and k < l) or (bottom_up != 0 and k > l):
+                    query_level(sx + 4 * p, sidx[p], sx[4 * p + 3], k, sx, sidx, cstart,
+                                cell0, nc, org, w, maxr, mode, dim, bx, &b)
+    shared[0] = b
+
+
+def grid_pairs_threaded(const double[:, ::1] sx, const int[::1] sidx,
+                        const long long[::1] cstart, const long long[::1] lp0,
+                        const long long[::1] cell0, const long long[:, ::1] nc,
+                        const double[:, ::1] org, const double[:, ::1] w,
+                        const double[::1] maxr, const double[::1] L,
+                        const unsigned char[::1] periodic, int dim, int bottom_up, int threads,
+                        PairBuffers buffers):
+    """grid_pairs with OpenMP threads (threads >= 1): the same pairs in the same order.
+
+    The search is cut into work items in the serial order (runs of cell rows of each level's
+    own-level sweep, then runs of its particles' cross-level queries), run in parallel
+    (dynamic schedule), each into its own buffer of `buffers`, and the buffers are copied in
+    item order into the output (in parallel).
+    """
+    cdef int nlev = lp0.shape[0] - 1, l, k, nit = 0, cross, cap
+    cdef Py_ssize_t n = sx.shape[0], T, Tq, acc, start, rr, R, nx, base, p0, p1, tot, off, q
+    cdef Py_ssize_t m
+    cdef int it, err = 0, code
+    cdef Box bx
+    cdef int[:, ::1] mode = _modes(nc, periodic, dim)
+    if n == 0:
+        return buf_to_numpy_empty()
+    if threads < 1:
+        raise ValueError("threads must be >= 1")
+    T = max(512, n // (16 * threads))
+    Tq = max(128, T // 4)
+    cap = 2 * nlev + 4 + <int> (n // T + 1) + <int> (n // Tq + 1)
+    cdef Item* items = <Item*> malloc(cap * sizeof(Item))
+    cdef Py_ssize_t* offs = <Py_ssize_t*> malloc((cap + 1) * sizeof(Py_ssize_t))
+    if items == NULL or offs == NULL:
+        free(items)
+        free(offs)
+        raise MemoryError("detection: cannot allocate the work items")
+    try:
+        with nogil:
+            box_init(&bx, &L[0], &periodic[0], dim)
+            for l in range(nlev):
+                if lp0[l + 1] == lp0[l]:
+                    continue
+                nx = nc[l, 0]
+                R = nc[l, 1] * nc[l, 2]
+                base = cell0[l]
+                acc = 0
+                start = 0
+                for rr in range(R):
+                    acc = acc + cstart[base + (rr + 1) * nx] - cstart[base + rr * nx]
+                    if acc >= T:
+                        items[nit].kind = 0
+                        items[nit].lev = l
+                        items[nit].a0 = start
+                        items[nit].a1 = rr + 1
+                        nit += 1
+                        start = rr + 1
+                        acc = 0
+                if acc > 0:
+                    items[nit].kind = 0
+                    items[nit].lev = l
+                    items[nit].a0 = start
+                    items[nit].a1 = R
+                    nit += 1
+                cross = 0
+                for k in range(nlev):
+                    if lp0[k + 1] > lp0[k] and ((bottom_up == 0 and k < l) or
+                                                (bottom_up != 0 and k > l)):
+                        cross = 1
+                if cross:
+                    p0 = lp0[l]
+                    while p0 < lp0[l + 1]:
+                        p1 = min(p0 + Tq, lp0[l + 1])
+                        items[nit].kind = 1
+                        items[nit].lev = l
+                        items[nit].a0 = p0
+                        items[nit].a1 = p1
+                        nit += 1
+                        p0 = p1
+        buffers.reserve(nit)
+        with nogil:
+            for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=threads):
+                run_item(&items[it], nlev, bottom_up, &sx[0, 0], &sidx[0], &cstart[0],
+                         &lp0[0], &cell0[0], &nc[0, 0], &org[0, 0], &w[0, 0], &maxr[0],
+                         &mode[0, 0], dim, &bx, &buffers.b[it])
+            tot = 0
+            for it in range(nit):
+                offs[it] = tot
+                tot = tot + buffers.b[it].n
+                if buffers.b[it].err:
+                    err = 1
+        if err:
+            raise MemoryError("detection: cannot grow the pair buffer")
+        i = np.empty(tot, dtype=np.int32)
+        j = np.empty(tot, dtype=np.int32)
+        im = np.empty((tot, 3), dtype=np.int8)
+        if tot == 0:
+            return i, j, im
+        out_pairs(buffers.b, offs, nit, i, j, im, threads)
+        return i, j, im
+    finally:
+        free(items)
+        free(offs)
+
+
+cdef void out_pairs(PairBuf* bufs, const Py_ssize_t* offs, int nit, int[::1] vi, int[::1] vj,
+                    signed char[:, ::1] vim, int threads):
+    # copy the buffers into the output at offs (in parallel), expanding the image codes
+    cdef int it, code
+    cdef Py_ssize_t k, off, m
+    cdef int* pi = &vi[0]
+    cdef int* pj = &vj[0]
+    cdef signed char* pm = &vim[0, 0]
+    cdef PairBuf* b
+    with nogil:
+        for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=threads):
+            b = &bufs[it]
+            off = offs[it]
+            m = b.n
+            if m > 0:
+                memcpy(pi + off, b.i, m * sizeof(int))
+                memcpy(pj + off, b.j, m * sizeof(int))
+                for k in range(m):
+                    code = b.im[k]
+                    pm[3 * (off + k)] = <signed char> (code % 3 - 1)
+                    pm[3 * (off + k) + 1] = <signed char> ((code // 3) % 3 - 1)
+                    pm[3 * (off + k) + 2] = <signed char> (code // 9 - 1)
 
 
 def grid_query(const double[:, ::1] qpos, const double[::1] qreach, int first_index,

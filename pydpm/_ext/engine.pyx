@@ -15,7 +15,8 @@ import numpy as np
 from cython.parallel cimport prange
 
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
-from libc.string cimport memset
+from libc.string cimport memset, memcpy
+from libc.stdlib cimport malloc, realloc, free
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
                               TANG_MINDLIN, TANG_NONE, TANG_SLIDING, P_KN, P_GN, P_KT, P_GT,
@@ -24,7 +25,7 @@ from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL
                               H_PLASTIC, H_BOND, H_SIZE, NLAY, LAY_PRED, NREC, R_FN, R_FT,
                               R_EEL)
 from pydpm._ext.wallgeom cimport (wall_distance, wall_candidates, wall_contact, WALL_MESH,
-                                  WALL_UNION)
+                                  WALL_UNION, WALL_PLANE)
 from pydpm._ext.cg_hook cimport CGView, cg_hook_fn, CG_REC_FULL, CG_REC_LIGHT, CG_REC_PSUM, \
     CG_MAX_HOOKS
 
@@ -394,6 +395,7 @@ cdef class Engine:
     cdef public double err_value
     cdef public long long rebuilds
     cdef object detector
+    cdef public object rebuild_phases   # seconds per rebuild phase (rebuild())
     # Lees-Edwards: flow axis f, gradient axis g, velocity jump U across the box, offset s(t)
     cdef public int threads
     cdef bint carry_by_key          # the pair list holds bare (key, history) rows
@@ -642,6 +644,12 @@ cdef class Engine:
         the contact history onto the new lists by merging sorted keys."""
         cdef int n = self.n
         cdef int k, a
+        from time import perf_counter
+        ph = self.rebuild_phases
+        if ph is None:
+            ph = self.rebuild_phases = dict(prepare=0.0, build=0.0, pairs=0.0, set_pairs=0.0,
+                                            walls=0.0, finish=0.0)
+        t0 = perf_counter()
         xa = np.asarray(self.x)[:n]
         if not np.isfinite(xa).all():
             bad = int(np.flatnonzero(~np.isfinite(xa).all(axis=1))[0])
@@ -663,11 +671,17 @@ cdef class Engine:
         lo = np.array([self.lo[0], self.lo[1], self.lo[2]])
         hi = np.array([self.hi[0], self.hi[1], self.hi[2]])
         per = np.array([self.per[0], self.per[1], self.per[2]], dtype=bool)
+        self._detector_threads()
+        t1 = perf_counter()
+        ph["prepare"] += t1 - t0
         if self.le_on and n > 1:
             i, j, img = self._le_pairs(xa, reach, lo, hi, per)
             self.detector_built = False      # the detector holds ghosts: inserts rebuild
         elif n > 1:
             self.detector.build(xa, reach, lo, hi, per, self.dim)
+            t2 = perf_counter()
+            ph["build"] += t2 - t1
+            t1 = t2
             i, j, img = self.detector.pairs()
             self.detector_built = True
         else:
@@ -675,14 +689,29 @@ cdef class Engine:
             i = np.zeros(0, np.int32)
             j = np.zeros(0, np.int32)
             img = np.zeros((0, 3), np.int8)
+        t2 = perf_counter()
+        ph["pairs"] += t2 - t1
         self._set_pairs(np.asarray(i, np.int32), np.asarray(j, np.int32),
                         np.asarray(img, np.int8))
+        t1 = perf_counter()
+        ph["set_pairs"] += t1 - t2
         self._rebuild_walls()
+        t2 = perf_counter()
+        ph["walls"] += t2 - t1
         np.asarray(self.xref)[:n] = xa
         self.wall_disp = 0.0
         self.le_offset_ref = self.le_offset
         self.needs_rebuild = False
         self.rebuilds += 1
+        ph["finish"] += perf_counter() - t2
+
+    def _detector_threads(self):
+        """Give the detector the engine's thread count (detectors with a `threads` setting:
+        LinkedCell and HGrid search in parallel with the same pair list)."""
+        det = self.detector
+        th = getattr(det, "threads", None)
+        if th is not None and th != self.threads:
+            det.threads = self.threads
 
     def _le_wrap(self, xa):
         """A particle leaving through the top of the gradient axis comes back at the bottom,
@@ -948,7 +977,14 @@ cdef class Engine:
         cdef signed char[:, ::1] voim = oim
         cdef long long[::1] vok = ok
         cdef const long long* pid = &self.pid[0] if n else NULL
-        with nogil:
+        cdef int nth = self.threads
+        cdef bint par = nth > 0 and P >= 2 * RB_MIN
+        if par:
+            P1 = orient_threaded(&ai[0], &aj[0], &aim[0, 0], P, n, nloc, pid, &voi[0], &voj[0],
+                                 &voim[0, 0], &vok[0], nth)
+            bad = P1 < 0
+        else:
+          with nogil:
             for k in range(P):
                 x = ai[k]
                 y = aj[k]
@@ -973,9 +1009,14 @@ cdef class Engine:
                 P1 += 1
         if bad:
             raise IndexError(f"candidate pairs must name particles 0..{n - 1}")
-        cnt = np.empty(n + 1, np.int32)
-        tmp = np.empty(max(P1, 1), np.int32)
-        order = np.empty(max(P1, 1), np.int32)
+        if par:
+            cnt = np.empty(1, np.int32)
+            tmp = cnt
+            order = cnt
+        else:
+            cnt = np.empty(n + 1, np.int32)
+            tmp = np.empty(max(P1, 1), np.int32)
+            order = np.empty(max(P1, 1), np.int32)
         cdef int[::1] vcnt = cnt, vtmp = tmp, vord = order
         pi = np.empty(P1, np.int32)
         pj = np.empty(P1, np.int32)
@@ -991,10 +1032,13 @@ cdef class Engine:
         cdef double[:, ::1] oh = self.phist
         cdef int[::1] vperm
         cdef int* operm = NULL
+        if par and P1 > 0:
+            sort_pairs_threaded(&voi[0], &voj[0], &voim[0, 0], &vok[0], P1, n, &npi[0], &npj[0],
+                                &nim[0, 0], &nk[0], nth)
         with nogil:
-            if P1 > 0:
+            if P1 > 0 and not par:
                 self._pair_order(&voi[0], &voj[0], P1, n, &vcnt[0], &vtmp[0], &vord[0])
-            for k in range(P1):
+            for k in range(P1 if not par else 0):
                 c = vord[k]
                 npi[k] = voi[c]
                 npj[k] = voj[c]
@@ -1023,7 +1067,12 @@ cdef class Engine:
                 operm = &vperm[0]
                 with nogil:
                     self._pair_order(&opi[0], &opj[0], P0, nb, &vcnt[0], &vtmp[0], operm)
-            with nogil:
+            if par:
+                res = merge_pairs_threaded(&opi[0], &opj[0], &okey[0], &oh[0, 0], oh.shape[1],
+                                           P0, operm, &npi[0], &npj[0], &nk[0], &nh[0, 0], hw,
+                                           P1, hs, nth)
+            else:
+              with nogil:
                 res = self._merge_pairs(&opi[0], &opj[0], &okey[0], &oh[0, 0], oh.shape[1], P0,
                                         operm, &npi[0], &npj[0], &nk[0], &nh[0, 0], hw, P1, hs)
             if res != 0:
@@ -1152,6 +1201,7 @@ cdef class Engine:
         cdef const double* wdp = &self.wdp[0]
         cdef const int* wip = &self.wip[0]
         cdef double skin = self.skin
+        cdef const double* dpk
         for t in range(t0, nloc):
             if c[0] + 256 * nw > cap:
                 return t
@@ -1161,7 +1211,14 @@ cdef class Engine:
                 for a in range(3):
                     d[a] = x[3 * p + a] - wpos[3 * k + a]
                 matTvec3(wrot + 9 * k, d, xl)
-                m = wall_candidates(wtype[k], wdp + wdo[k], wip + wio[k], xl, reach, subs, 256)
+                if wtype[k] == WALL_PLANE:
+                    # (wall_candidates' plane test, inline: the same expression)
+                    dpk = wdp + wdo[k]
+                    subs[0] = 0
+                    m = (dpk[0] * xl[0] + dpk[1] * xl[1] + dpk[2] * xl[2] - dpk[3]) < reach
+                else:
+                    m = wall_candidates(wtype[k], wdp + wdo[k], wip + wio[k], xl, reach, subs,
+                                        256)
                 for a in range(1, m):
                     s = subs[a]
                     b = a - 1
@@ -1185,9 +1242,13 @@ cdef class Engine:
         cdef int nw = self.nw, nloc = self.nlocal, t = 0, c = 0, maxsub = -1, k
         cdef int cap = max(64, 2 * self.nq + 256 * max(nw, 1))
         cdef int[::1] vperm, vqp, vqw, vqs
-        qp = np.empty(cap, np.int32)
-        qw = np.empty(cap, np.int32)
-        qs = np.empty(cap, np.int32)
+        if self.threads > 0 and nw > 0 and nloc >= 2 * RB_MIN:
+            qp, qw, qs, c, maxsub = self._wall_scan_threaded()
+            nw = 0                     # (scanned)
+        else:
+            qp = np.empty(cap, np.int32)
+            qw = np.empty(cap, np.int32)
+            qs = np.empty(cap, np.int32)
         if nw > 0 and nloc > 0:
             perm = self._id_order()
             vperm = perm
@@ -1204,11 +1265,12 @@ cdef class Engine:
                 qp = np.resize(qp, cap)
                 qw = np.resize(qw, cap)
                 qs = np.resize(qs, cap)
-        if nw >= 4096 or maxsub >= (1 << 20):
+        if self.nw >= 4096 or maxsub >= (1 << 20):
             raise ValueError("at most 4095 walls and 2**20 sub-elements per wall")
-        qp = qp[:c].copy()
-        qw = qw[:c].copy()
-        qs = qs[:c].copy()
+        if qp.shape[0] != c:
+            qp = qp[:c].copy()
+            qw = qw[:c].copy()
+            qs = qs[:c].copy()
         keys = np.empty(c, np.int64)
         cdef long long[::1] vk = keys
         cdef const long long* pid = &self.pid[0] if self.n else NULL
@@ -1228,6 +1290,65 @@ cdef class Engine:
         self.csr_valid = False
         np.asarray(self.wposref)[:] = np.asarray(self.wpos)
         np.asarray(self.wrotref)[:] = np.asarray(self.wrot)
+
+    def _wall_scan_threaded(self):
+        """_wall_scan in parallel (threaded mode): the owned particles in id order cut into
+        runs, each scanned into its own buffer, the buffers concatenated in run order: the
+        serial list. Returns (qp, qw, qs, count, largest sub-element)."""
+        cdef int nloc = self.nlocal, nth = self.threads, nit, it, k, c = 0, maxsub = -1, err = 0
+        cdef WallScanView wv
+        perm = self._id_order()
+        cdef int[::1] vperm = perm
+        nit = min(RB_ITEMS * nth, max(1, nloc // RB_MIN))
+        cdef WScan* bufs = <WScan*> calloc_wscan(nit)
+        cdef int* offs = <int*> malloc((nit + 1) * sizeof(int))
+        if bufs == NULL or offs == NULL:
+            free(bufs)
+            free(offs)
+            raise MemoryError("wall candidates: cannot allocate the scan buffers")
+        self._wall_view(&wv)
+        try:
+            with nogil:
+                for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+                    wall_scan_range(&wv, &vperm[0], (<long long> nloc * it) // nit,
+                                    (<long long> nloc * (it + 1)) // nit, &bufs[it],
+                                    self.nq // nit + 64)
+                for it in range(nit):
+                    offs[it] = c
+                    c = c + bufs[it].n
+                    if bufs[it].err:
+                        err = 1
+                    if bufs[it].maxsub > maxsub:
+                        maxsub = bufs[it].maxsub
+                offs[nit] = c
+            if err:
+                raise MemoryError("wall candidates: cannot grow the scan buffers")
+            qp = np.empty(c, np.int32)
+            qw = np.empty(c, np.int32)
+            qs = np.empty(c, np.int32)
+            if c > 0:
+                wscan_concat(bufs, offs, nit, qp, qw, qs, nth)
+            return qp, qw, qs, c, maxsub
+        finally:
+            for it in range(nit):
+                free(bufs[it].p)
+                free(bufs[it].w)
+                free(bufs[it].s)
+            free(bufs)
+            free(offs)
+
+    cdef void _wall_view(self, WallScanView* v):
+        v.x = &self.x[0, 0]
+        v.rint = &self.rint[0]
+        v.wpos = &self.wpos[0, 0]
+        v.wrot = &self.wrot[0, 0]
+        v.wtype = &self.wtype[0]
+        v.wdo = &self.wdp_off[0]
+        v.wio = &self.wip_off[0]
+        v.wdp = &self.wdp[0]
+        v.wip = &self.wip[0]
+        v.skin = self.skin
+        v.nw = self.nw
 
     # ---------------------------------------------------------------- state access
     def history(self):
@@ -1493,7 +1614,28 @@ cdef class Engine:
         cdef int[::1] tl = self.touch_list
         cdef const int* pi = &self.pi[0] if P else NULL
         cdef const int* pj = &self.pj[0] if P else NULL
-        with nogil:
+        cdef int nth = self.threads, split2 = 0
+        cdef unsigned char* ptm = &tm[0]
+        if n >= 2 * RB_MIN:
+            # in parallel: the chunks' bits by atomic OR, then the phase test per particle;
+            # the touch list (only used when not phased) in order, serially
+            with nogil:
+                for i in prange(n, schedule="static", num_threads=nth):
+                    ptm[i] = 0
+                for ch in prange(FAST_CHUNKS, schedule="dynamic", chunksize=1,
+                                 num_threads=nth):
+                    touch_chunk(pi, pj, (P * ch) // FAST_CHUNKS, (P * (ch + 1)) // FAST_CHUNKS,
+                                <unsigned char>(1 << ch), ptm)
+                for i in prange(n, schedule="static", num_threads=nth):
+                    split2 += two_in_phase(ptm[i])
+                if split2:
+                    phased = False
+                    for i in range(n):
+                        if tm[i] & 0xFE:
+                            tl[nt] = <int>i
+                            nt += 1
+        else:
+          with nogil:
             for i in range(n):
                 tm[i] = 0
             for ch in range(FAST_CHUNKS):
@@ -3506,3 +3648,408 @@ def wall_distance_many(int wtype, double[::1] dp, int[::1] ip, int sub, double[:
         for k in range(m):
             vd[k] = wall_distance(wtype, &dp[0], &ip[0], sub, &x[k, 0], &vn[k, 0], &vc[k, 0])
     return d, nrm, cp
+
+
+# --------------------------------------------------------------------------------------------
+# Threaded rebuild helpers (Engine.rebuild and what it calls, threads >= 1). Work is cut into
+# runs of the serial order, each into its own buffer, concatenated in run order, so the lists
+# are the serial ones whatever the thread count.
+
+cdef enum:
+    RB_ITEMS = 8        # runs per thread (dynamic schedule)
+    RB_MIN = 2048       # fewest particles per run
+
+
+cdef struct WallScanView:
+    const double* x
+    const double* rint
+    const double* wpos
+    const double* wrot
+    const int* wtype
+    const int* wdo
+    const int* wio
+    const double* wdp
+    const int* wip
+    double skin
+    int nw
+
+
+cdef struct WScan:
+    int* p
+    int* w
+    int* s
+    int n
+    int cap
+    int maxsub
+    int err
+
+
+cdef WScan* calloc_wscan(int n) noexcept nogil:
+    cdef WScan* b = <WScan*> malloc(max(n, 1) * sizeof(WScan))
+    cdef int k
+    if b == NULL:
+        return NULL
+    for k in range(n):
+        b[k].p = NULL
+        b[k].w = NULL
+        b[k].s = NULL
+        b[k].n = 0
+        b[k].cap = 0
+        b[k].maxsub = -1
+        b[k].err = 0
+    return b
+
+
+cdef int wscan_reserve(WScan* b, int extra) noexcept nogil:
+    cdef int cap = b.cap
+    cdef int* np_
+    cdef int* nw_
+    cdef int* ns_
+    if b.n + extra <= cap:
+        return 0
+    if cap < 64:
+        cap = 64
+    while cap < b.n + extra:
+        cap *= 2
+    np_ = <int*> realloc(b.p, cap * sizeof(int))
+    if np_ == NULL:
+        b.err = 1
+        return -1
+    b.p = np_
+    nw_ = <int*> realloc(b.w, cap * sizeof(int))
+    if nw_ == NULL:
+        b.err = 1
+        return -1
+    b.w = nw_
+    ns_ = <int*> realloc(b.s, cap * sizeof(int))
+    if ns_ == NULL:
+        b.err = 1
+        return -1
+    b.s = ns_
+    b.cap = cap
+    return 0
+
+
+cdef void wall_scan_range(const WallScanView* v, const int* perm, int t0, int t1,
+                          WScan* shared, int guess) noexcept nogil:
+    # Engine._wall_scan for perm[t0..t1) into the buffer (grown as needed), through a copy of
+    # its header on this thread's stack (the runs' headers share cache lines)
+    cdef WScan ws = shared[0]
+    wall_scan_local(v, perm, t0, t1, &ws, guess)
+    shared[0] = ws
+
+
+cdef void wall_scan_local(const WallScanView* v, const int* perm, int t0, int t1, WScan* b,
+                          int guess) noexcept nogil:
+    cdef int t, p, k, m, a, bb, s, nw = v.nw
+    cdef const double* dp
+    cdef int subs[256]
+    cdef double xl[3]
+    cdef double d[3]
+    cdef double reach
+    if wscan_reserve(b, guess) != 0:
+        return
+    for t in range(t0, t1):
+        if b.n + 256 * nw > b.cap and wscan_reserve(b, 256 * nw) != 0:
+            return
+        p = perm[t]
+        reach = v.rint[p] + v.skin
+        for k in range(nw):
+            for a in range(3):
+                d[a] = v.x[3 * p + a] - v.wpos[3 * k + a]
+            matTvec3(v.wrot + 9 * k, d, xl)
+            if v.wtype[k] == WALL_PLANE:
+                # (wall_candidates' plane test, inline: the same expression)
+                dp = v.wdp + v.wdo[k]
+                subs[0] = 0
+                m = (dp[0] * xl[0] + dp[1] * xl[1] + dp[2] * xl[2] - dp[3]) < reach
+            else:
+                m = wall_candidates(v.wtype[k], v.wdp + v.wdo[k], v.wip + v.wio[k], xl, reach,
+                                    subs, 256)
+            for a in range(1, m):
+                s = subs[a]
+                bb = a - 1
+                while bb >= 0 and subs[bb] > s:
+                    subs[bb + 1] = subs[bb]
+                    bb -= 1
+                subs[bb + 1] = s
+            for a in range(m):
+                b.p[b.n] = p
+                b.w[b.n] = k
+                b.s[b.n] = subs[a]
+                if subs[a] > b.maxsub:
+                    b.maxsub = subs[a]
+                b.n += 1
+
+
+cdef void wscan_concat(WScan* bufs, const int* offs, int nit, int[::1] qp, int[::1] qw,
+                       int[::1] qs, int nth):
+    cdef int it, off, m
+    cdef int* pp = &qp[0]
+    cdef int* pw = &qw[0]
+    cdef int* ps = &qs[0]
+    with nogil:
+        for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+            off = offs[it]
+            m = bufs[it].n
+            if m > 0:
+                memcpy(pp + off, bufs[it].p, m * sizeof(int))
+                memcpy(pw + off, bufs[it].w, m * sizeof(int))
+                memcpy(ps + off, bufs[it].s, m * sizeof(int))
+
+
+# ---- _set_pairs in threaded mode: orientation, order by (i, j), history merge
+
+
+cdef int orient_threaded(const int* ai, const int* aj, const signed char* aim, int P, int n,
+                         int nloc, const long long* pid, int* oi, int* oj, signed char* oim,
+                         long long* ok, int nth) noexcept:
+    # _set_pairs' orientation loop in runs: count the kept pairs of each run, then write each
+    # run at its offset (the serial list). Returns the count, -1 for an index out of range.
+    cdef int nit = min(RB_ITEMS * nth, max(1, P // RB_MIN)), it, tot = 0, bad = 0
+    cdef int* offs = <int*> malloc((nit + 1) * sizeof(int))
+    cdef int* flags = <int*> malloc((nit + 1) * sizeof(int))
+    if offs == NULL or flags == NULL:
+        free(offs)
+        free(flags)
+        return -1
+    with nogil:
+        for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+            offs[it] = orient_range(ai, aj, aim, (<long long> P * it) // nit,
+                                    (<long long> P * (it + 1)) // nit, n, nloc, pid, NULL, NULL,
+                                    NULL, NULL, &flags[it])
+        for it in range(nit):
+            if flags[it]:
+                bad = 1
+            tot = tot + offs[it]
+            offs[it] = tot - offs[it]
+        if not bad:
+            for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+                orient_range(ai, aj, aim, (<long long> P * it) // nit,
+                             (<long long> P * (it + 1)) // nit, n, nloc, pid, oi + offs[it],
+                             oj + offs[it], oim + 3 * offs[it], ok + offs[it], &flags[it])
+    free(offs)
+    free(flags)
+    return -1 if bad else tot
+
+
+cdef int orient_range(const int* ai, const int* aj, const signed char* aim, int k0, int k1,
+                      int n, int nloc, const long long* pid, int* oi, int* oj, signed char* oim,
+                      long long* ok, int* bad) noexcept nogil:
+    # pairs k0..k1 oriented by id into oi.. (or only counted when oi is NULL); bad[0] = 1 if
+    # an index is out of range
+    cdef int k, x, y, c = 0
+    cdef long long a, b
+    cdef signed char sgn
+    bad[0] = 0
+    for k in range(k0, k1):
+        x = ai[k]
+        y = aj[k]
+        if x < 0 or x >= n or y < 0 or y >= n:
+            bad[0] = 1
+            return c
+        if x >= nloc and y >= nloc:
+            continue
+        if oi != NULL:
+            a = pid[x]
+            b = pid[y]
+            sgn = 1
+            if a > b:
+                x, y = y, x
+                a, b = b, a
+                sgn = -1
+            oi[c] = x
+            oj[c] = y
+            oim[3 * c] = sgn * aim[3 * k]
+            oim[3 * c + 1] = sgn * aim[3 * k + 1]
+            oim[3 * c + 2] = sgn * aim[3 * k + 2]
+            ok[c] = (a << 32) | b
+        c += 1
+    return c
+
+
+cdef void sort_pairs_threaded(const int* oi, const int* oj, const signed char* oim,
+                              const long long* ok, int P, int n, int* pi, int* pj,
+                              signed char* pim, long long* pk, int nth):
+    # The pairs in (i, j) order, stable (the order of Engine._pair_order): each of nth runs
+    # counts its pairs per i; a run's pairs of one i go after those of the runs before it; then
+    # each i's pairs (a few) are put in j order by a stable insertion sort.
+    cdef int nt = nth, t, i, acc = 0, v
+    cnt = np.zeros((nt, n + 1), np.int32)
+    start = np.empty(n + 1, np.int32)
+    cdef int[:, ::1] vc = cnt
+    cdef int[::1] vs = start
+    with nogil:
+        for t in prange(nt, schedule="static", chunksize=1, num_threads=nth):
+            count_i(oi, (<long long> P * t) // nt, (<long long> P * (t + 1)) // nt, &vc[t, 0])
+        for i in range(n):
+            vs[i] = acc
+            for t in range(nt):
+                v = vc[t, i]
+                vc[t, i] = acc
+                acc = acc + v
+        vs[n] = acc
+        for t in prange(nt, schedule="static", chunksize=1, num_threads=nth):
+            scatter_i(oi, oj, oim, ok, (<long long> P * t) // nt,
+                      (<long long> P * (t + 1)) // nt, &vc[t, 0], pi, pj, pim, pk)
+        for t in prange(RB_ITEMS * nt, schedule="dynamic", chunksize=1, num_threads=nth):
+            sort_j(&vs[0], (<long long> n * t) // (RB_ITEMS * nt),
+                   (<long long> n * (t + 1)) // (RB_ITEMS * nt), pj, pim, pk)
+
+
+cdef void count_i(const int* oi, int k0, int k1, int* c) noexcept nogil:
+    cdef int k
+    for k in range(k0, k1):
+        c[oi[k]] += 1
+
+
+cdef void scatter_i(const int* oi, const int* oj, const signed char* oim, const long long* ok,
+                    int k0, int k1, int* off, int* pi, int* pj, signed char* pim,
+                    long long* pk) noexcept nogil:
+    cdef int k, d
+    for k in range(k0, k1):
+        d = off[oi[k]]
+        off[oi[k]] = d + 1
+        pi[d] = oi[k]
+        pj[d] = oj[k]
+        pim[3 * d] = oim[3 * k]
+        pim[3 * d + 1] = oim[3 * k + 1]
+        pim[3 * d + 2] = oim[3 * k + 2]
+        pk[d] = ok[k]
+
+
+cdef void sort_j(const int* start, int i0, int i1, int* pj, signed char* pim,
+                 long long* pk) noexcept nogil:
+    # stable insertion sort by j of the pairs of each i in [i0, i1) (i is equal within)
+    cdef int i, a, b, e, jv
+    cdef long long kv
+    cdef signed char m0, m1, m2
+    for i in range(i0, i1):
+        e = start[i + 1]
+        for a in range(start[i] + 1, e):
+            jv = pj[a]
+            if pj[a - 1] <= jv:
+                continue
+            kv = pk[a]
+            m0 = pim[3 * a]
+            m1 = pim[3 * a + 1]
+            m2 = pim[3 * a + 2]
+            b = a - 1
+            while b >= start[i] and pj[b] > jv:
+                pj[b + 1] = pj[b]
+                pk[b + 1] = pk[b]
+                pim[3 * b + 3] = pim[3 * b]
+                pim[3 * b + 4] = pim[3 * b + 1]
+                pim[3 * b + 5] = pim[3 * b + 2]
+                b -= 1
+            pj[b + 1] = jv
+            pk[b + 1] = kv
+            pim[3 * b + 3] = m0
+            pim[3 * b + 4] = m1
+            pim[3 * b + 5] = m2
+
+
+cdef int merge_pairs_threaded(const int* opi, const int* opj, const long long* okey,
+                              const double* oh, int ostride, int P0, const int* operm,
+                              const int* npi, const int* npj, const long long* nkey, double* nh,
+                              int nstride, int P, int hs, int nth) noexcept:
+    # Engine._merge_pairs in runs of the new list, each starting at its first pair's lower
+    # bound in the old list (the first old row of equal (i, j), as the serial merge)
+    cdef int nit = min(RB_ITEMS * nth, max(1, P // RB_MIN)), it, bad = 0
+    cdef int* res = <int*> malloc(nit * sizeof(int))
+    if res == NULL:
+        return -1
+    with nogil:
+        for it in prange(nit, schedule="dynamic", chunksize=1, num_threads=nth):
+            res[it] = merge_range(opi, opj, okey, oh, ostride, P0, operm, npi, npj, nkey, nh,
+                                  nstride, (<long long> P * it) // nit,
+                                  (<long long> P * (it + 1)) // nit, hs)
+        for it in range(nit):
+            if res[it] != 0:
+                bad = 1
+    free(res)
+    return -1 if bad else 0
+
+
+cdef inline long long old_key(const int* opi, const int* opj, const int* operm,
+                              int a) noexcept nogil:
+    cdef int c = operm[a] if operm != NULL else a
+    return (<long long> opi[c] << 32) | opj[c]
+
+
+cdef int merge_range(const int* opi, const int* opj, const long long* okey, const double* oh,
+                     int ostride, int P0, const int* operm, const int* npi, const int* npj,
+                     const long long* nkey, double* nh, int nstride, int b0, int b1,
+                     int hs) noexcept nogil:
+    cdef int lo = 0, hi = P0, mid, a, b, c = 0, r
+    cdef long long ka = 0, kb
+    if b0 >= b1:
+        return 0
+    kb = (<long long> npi[b0] << 32) | npj[b0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if old_key(opi, opj, operm, mid) < kb:
+            lo = mid + 1
+        else:
+            hi = mid
+    a = lo
+    if a < P0:
+        c = operm[a] if operm != NULL else a
+        ka = (<long long> opi[c] << 32) | opj[c]
+    for b in range(b0, b1):
+        kb = (<long long> npi[b] << 32) | npj[b]
+        while a < P0 and ka < kb:
+            a += 1
+            if a < P0:
+                c = operm[a] if operm != NULL else a
+                ka = (<long long> opi[c] << 32) | opj[c]
+        if a >= P0:
+            break
+        if ka == kb:
+            if okey[c] != nkey[b]:
+                return -1
+            for r in range(hs):
+                nh[b * nstride + r] = oh[c * ostride + r]
+    return 0
+
+
+# ---- _ensure_threads in parallel (from 2 RB_MIN particles)
+
+cdef extern from *:
+    """
+    static inline void pydpm_or_u8(unsigned char *p, unsigned char b)
+    {
+    #if defined(__GNUC__)
+        __atomic_fetch_or(p, b, __ATOMIC_RELAXED);
+    #elif defined(_OPENMP)
+        #pragma omp atomic
+        *p |= b;
+    #else
+        *p |= b;
+    #endif
+    }
+    """
+    void pydpm_or_u8(unsigned char* p, unsigned char b) noexcept nogil
+
+
+cdef void touch_chunk(const int* pi, const int* pj, Py_ssize_t k0, Py_ssize_t k1,
+                      unsigned char bit, unsigned char* tm) noexcept nogil:
+    # the chunk's bit on both particles of its pairs (atomic: chunks share particles); a
+    # particle's bit already set is not written again (most are: the list follows i)
+    cdef Py_ssize_t k
+    cdef int a, b, last = -1
+    for k in range(k0, k1):
+        a = pi[k]
+        b = pj[k]
+        if a != last:
+            if not (tm[a] & bit):
+                pydpm_or_u8(&tm[a], bit)
+            last = a
+        if not (tm[b] & bit):
+            pydpm_or_u8(&tm[b], bit)
+
+
+cdef inline int two_in_phase(unsigned char m) noexcept nogil:
+    # 1 if two even or two odd chunks touch the particle (the phases would collide)
+    cdef unsigned char ev = m & 0x55, od = m & 0xAA
+    return 1 if ((ev & (ev - 1)) or (od & (od - 1))) else 0
