@@ -229,3 +229,10 @@ def test_wall_candidates_in_key_order_after_a_spatial_sort():
     np.testing.assert_array_equal(h["wall_key"], before["wall_key"])
     np.testing.assert_array_equal(h["wall_history"], before["wall_history"])
     assert np.any(before["wall_history"] != 0)
+
+
+def test_rebuild_before_binding_particles_raises():
+    # an engine without bound particle buffers: a clear error instead of a crash
+    from pydpm._ext.engine import Engine
+    with pytest.raises(RuntimeError, match="bind_particles"):
+        Engine().rebuild()

@@ -403,6 +403,7 @@ cdef class Engine:
     cdef double[::1] fbuf, tbuf       # threaded fast path: chunks 1.. force/torque buffers
     cdef int[::1] csr_start, csr_k, wcsr_start, wcsr_q
     cdef bint csr_valid               # threaded mode: the per-rebuild structures are current
+    cdef bint bound                   # bind_particles was called
     cdef bint csr_built               # the per-particle contact lists (generic threaded path)
     # threaded fast path: per particle a bit per pair chunk (bit ch: chunk ch scatters into
     # it) and, when not phased, the particles chunks 1.. touch (ascending: the gather)
@@ -509,6 +510,7 @@ cdef class Engine:
                        unsigned char[::1] fixed, double[:, ::1] xref):
         """Point the engine at the particle buffers (called whenever they are reallocated).
         Sets nlocal = n (every particle owned); a caller with ghosts sets nlocal afterwards."""
+        self.bound = True
         self.n = n
         self.nlocal = n
         self.x = x
@@ -644,6 +646,8 @@ cdef class Engine:
         the contact history onto the new lists by merging sorted keys."""
         cdef int n = self.n
         cdef int k, a
+        if not self.bound:
+            raise RuntimeError("Engine.rebuild: no particles bound (call bind_particles first)")
         from time import perf_counter
         ph = self.rebuild_phases
         if ph is None:
