@@ -415,33 +415,12 @@ def summarize(const double[:, ::1] pos, const double[::1] reach, double[::1] out
 
     Returns the number of non-finite positions and the number of non-finite reaches.
     """
-    cdef Py_ssize_t n = pos.shape[0], i
-    cdef int a
-    cdef Py_ssize_t badp = 0, badr = 0
-    cdef double v
+    cdef Py_ssize_t bad[2]
+    if out.shape[0] < 8:
+        raise ValueError("summarize: out needs 8 values")
     with nogil:
-        for a in range(3):
-            out[a] = 1e308
-            out[3 + a] = -1e308
-        out[6] = 1e308
-        out[7] = -1e308
-        for i in range(n):
-            for a in range(3):
-                v = pos[i, a]
-                if not (v - v == 0.0):
-                    badp += 1
-                if v < out[a]:
-                    out[a] = v
-                if v > out[3 + a]:
-                    out[3 + a] = v
-            v = reach[i]
-            if not (v - v == 0.0):
-                badr += 1
-            if v < out[6]:
-                out[6] = v
-            if v > out[7]:
-                out[7] = v
-    return badp, badr
+        summarize_range(pos, reach, 0, pos.shape[0], &out[0], bad)
+    return bad[0], bad[1]
 
 
 cdef object buf_to_numpy(PairBuf* b):

@@ -913,26 +913,9 @@ cdef class Engine:
         # have not changed since the old list was made (reorder and remove renumber it), so
         # equal (i, j) means equal key; checked, -1 on a mismatch (the caller falls back to
         # matching keys). The first old row of equal (i, j) wins, like a search by key.
-        cdef int a = 0, b, c = 0, r
-        cdef long long ka = 0, kb
-        if P0 > 0:
-            c = operm[0] if operm != NULL else 0
-            ka = (<long long> opi[c] << 32) | opj[c]
-        for b in range(P):
-            kb = (<long long> npi[b] << 32) | npj[b]
-            while a < P0 and ka < kb:
-                a += 1
-                if a < P0:
-                    c = operm[a] if operm != NULL else a
-                    ka = (<long long> opi[c] << 32) | opj[c]
-            if a >= P0:
-                break
-            if ka == kb:
-                if okey[c] != nkey[b]:
-                    return -1
-                for r in range(hs):
-                    nh[b * nstride + r] = oh[c * ostride + r]
-        return 0
+        # (merge_range over all new pairs: its start by binary search is the first old pair)
+        return merge_range(opi, opj, okey, oh, ostride, P0, operm, npi, npj, nkey, nh, nstride,
+                           0, P, hs)
 
     cdef int _merge_keys(self, const long long* okey, const double* oh, int ostride, int P0,
                          const long long* nkey, double* nh, int nstride, int P,
