@@ -970,30 +970,10 @@ cdef class Engine:
             P1 = orient_threaded(&ai[0], &aj[0], &aim[0, 0], P, n, nloc, pid, &voi[0], &voj[0],
                                  &voim[0, 0], &vok[0], nth)
             bad = P1 < 0
-        else:
-          with nogil:
-            for k in range(P):
-                x = ai[k]
-                y = aj[k]
-                if x < 0 or x >= n or y < 0 or y >= n:
-                    bad = 1
-                    break
-                if x >= nloc and y >= nloc:
-                    continue
-                a = pid[x]
-                b = pid[y]
-                sgn = 1
-                if a > b:
-                    x, y = y, x
-                    a, b = b, a
-                    sgn = -1
-                voi[P1] = x
-                voj[P1] = y
-                voim[P1, 0] = sgn * aim[k, 0]
-                voim[P1, 1] = sgn * aim[k, 1]
-                voim[P1, 2] = sgn * aim[k, 2]
-                vok[P1] = (a << 32) | b
-                P1 += 1
+        elif P > 0:
+            with nogil:
+                P1 = orient_range(&ai[0], &aj[0], &aim[0, 0], 0, P, n, nloc, pid, &voi[0],
+                                  &voj[0], &voim[0, 0], &vok[0], &bad)
         if bad:
             raise IndexError(f"candidate pairs must name particles 0..{n - 1}")
         if par:
