@@ -12,10 +12,10 @@ def test_drum_small_particles_gather_in_the_bed_core():
     first three seeds. A 200-bead bed is noisy: over seeds 1-10 the late segregation index S
     ranges 0.03-0.19 (mean ~0.1), the filled bed is already weakly ordered (S = -0.02..0.12,
     percolation while it fills), so single seeds cannot show the growth; an ensemble of three
-    shows where the small beads are. The run is chaotic: a build for another CPU (-march=native)
-    rounds differently and gives another member of the ensemble for the same seed (on an AMD
-    EPYC build, seeds 1-10: S 0.00-0.18, distance ratio 0.78-1.02), so the thresholds hold
-    for the ensemble, not for one machine's numbers."""
+    shows where the small beads are. The run is chaotic: on another CPU (glibc picks its math
+    functions by CPU) it rounds differently and gives another member of the ensemble for the
+    same seed (on an AMD EPYC, seeds 1-10: S 0.00-0.18, distance ratio 0.78-1.02), so the
+    thresholds hold for the ensemble, not for one machine's numbers."""
     S, ratio, inout = [], [], []
     for seed in (1, 2, 3):
         sim, drum, hist, first, last = drum_demo.simulate(dict(drum_demo.REDUCED, seed=seed))
@@ -31,8 +31,8 @@ def test_drum_small_particles_gather_in_the_bed_core():
         d, r = last["d"], last["r"]
         inner, outer = d < np.quantile(d, 1 / 3), d > np.quantile(d, 2 / 3)
         inout.append(float(r[inner].mean() / r[outer].mean()))
-    # measured (seeds 1, 2, 3) on an AMD EPYC build: S 0.076, 0.114, 0.168; ratio 0.953,
-    # 0.887, 0.779; inner/outer 0.956, 0.914, 0.898 (an Intel build, seeds 1, 2: S 0.099,
+    # measured (seeds 1, 2, 3) on an AMD EPYC: S 0.076, 0.114, 0.168; ratio 0.953,
+    # 0.887, 0.779; inner/outer 0.956, 0.914, 0.898 (an Intel CPU, seeds 1, 2: S 0.099,
     # 0.085; ratio 0.878, 0.883; inner/outer 0.940, 0.984). A bed mixed at random has ratio near 1.
     assert min(S) > 0.02 and np.mean(S) > 0.05, S
     assert max(ratio) < 0.98 and np.mean(ratio) < 0.93, ratio
