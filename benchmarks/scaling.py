@@ -35,7 +35,9 @@ load, their ratio shows how much of the work the second thread took).
 after >= 90 % idle over 3 s, and measures for each run the CPU that other processes used
 meanwhile (machine busy time from /proc/stat less the run's own CPU); the median counts the
 pairs where no run had more than 0.1 core of other work beside it; --wait-policies
-passive,active runs the threaded configuration once under each OpenMP wait policy per pair.
+passive,active runs the threaded configuration once under each OpenMP wait policy per pair
+(and per round with --repeat). The default is pydpm's: GOMP_SPINCOUNT=5000, set when pydpm
+is imported unless OMP_WAIT_POLICY or GOMP_SPINCOUNT is in the environment.
 
 --rebalance-compare adds ``mpirun -n 2`` with the cut fixed at its first position (no dynamic
 re-balancing), to measure what moving the cut buys where the particles drift (S1 settles).
@@ -143,13 +145,20 @@ def shear_scene(name, threads, comm):
 
 def worker(a):
     """One configuration (run as its own process, under mpirun for the MPI ones)."""
+    sim, n = build(a)
+    return _timed(a, sim, n)
+
+
+def build(a):
+    """The simulation of scene a.scene with a.threads threads (a.mpi: on the MPI ranks),
+    and its particle count."""
     import pydpm
     from pydpm import laws
     comm = None if a.mpi else False
     if a.scene.startswith("le"):
         sim = shear_scene(a.scene, a.threads, comm)
         sim.engine.predict = False
-        return _timed(a, sim, sim.particles.n)
+        return sim, sim.particles.n
     arr = scene_arrays(a.scene)
     species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
                                   tangential=laws.SlidingFriction())
@@ -164,7 +173,37 @@ def worker(a):
         sim.add_wall(pydpm.InfinitePlane(nrm, p, species="bead"))
     sim.particles.add_many(arr["positions"], arr["radii"], velocity=arr["velocities"],
                            species="bead")
-    return _timed(a, sim, int(arr["n"]))
+    return sim, int(arr["n"])
+
+
+def ab_rounds(scene, steps, rounds, threads=2):
+    """Serial and threads=k in one process, alternating blocks of `steps` steps on the same
+    simulation (engine.set_threads between blocks; the order flips every round), so that a
+    change of the machine's speed hits both sides of a round alike. Per round the ratio
+    serial time / threaded time of its two blocks; the median over the rounds, and the
+    ratio of the fastest blocks. Wall time (time.perf_counter)."""
+    a = argparse.Namespace(scene=scene, threads=0, mpi=False)
+    sim, n = build(a)
+    sim.run(steps=2, progress=False)
+    ratios, ser, thr = [], [], []
+    for k in range(rounds):
+        t = {}
+        for th in ((0, threads) if k % 2 == 0 else (threads, 0)):
+            sim.engine.set_threads(th)
+            t0 = time.perf_counter()
+            sim.run(steps=steps, progress=False)
+            t[th] = time.perf_counter() - t0
+        ser.append(t[0])
+        thr.append(t[threads])
+        ratios.append(t[0] / t[threads])
+    import pydpm
+    print(f"{scene:6s} N={n:6d} A/B in one process, {rounds} rounds of {steps} steps, serial "
+          f"vs threads={threads} (OpenMP waiting: "
+          f"{', '.join(f'{k}={v}' for k, v in pydpm.OPENMP_WAIT.items()) or 'libgomp default'}):"
+          f" serial {min(ser):.3f}-{max(ser):.3f} s, threaded {min(thr):.3f}-{max(thr):.3f} s "
+          f"per block; ratio per round {'/'.join(f'{x:.2f}' for x in ratios)}; median "
+          f"{np.median(ratios):.2f}x, fastest blocks {min(ser) / min(thr):.2f}x", flush=True)
+    return ratios
 
 
 def _timed(a, sim, n):
@@ -231,9 +270,16 @@ def launch(scene, steps, threads=0, ranks=None, rebalance=None, pair=False, poli
         cmd += ["--rebalance", str(rebalance)]
     env = dict(os.environ)
     env["OMP_NUM_THREADS"] = str(max(threads, 1))
-    if policy is not None:
-        env["OMP_WAIT_POLICY"] = policy
-    env.setdefault("OMP_WAIT_POLICY", "passive")
+    # OpenMP waiting: pydpm's default (GOMP_SPINCOUNT=5000, set on import unless the
+    # environment has a policy) or policy: "passive"/"active" (OMP_WAIT_POLICY) or "spin=N"
+    # (GOMP_SPINCOUNT=N)
+    if policy is not None and policy != "default":
+        env.pop("OMP_WAIT_POLICY", None)
+        env.pop("GOMP_SPINCOUNT", None)
+        if policy.startswith("spin="):
+            env["GOMP_SPINCOUNT"] = policy[5:]
+        else:
+            env["OMP_WAIT_POLICY"] = policy
     # NumPy's OpenBLAS threads spin after a BLAS call and take CPU from the engine's threads
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     if pair:
@@ -299,13 +345,13 @@ def _measured(scene, steps, **kw):
     return r
 
 
-def quiet_pairs(scene, steps, pairs, threads=2, max_foreign=0.1, policies=("passive",)):
+def quiet_pairs(scene, steps, pairs, threads=2, max_foreign=0.1, policies=("default",)):
     """`pairs` A/B pairs (serial, then threads=k under each OpenMP wait policy), each pair
     started after a quiet spell; per run the CPU other processes used meanwhile (cores).
     Prints every pair's ratios and their medians over the pairs where no run shared the
     machine with more than max_foreign cores of other work."""
     print(f"# quiet pairs: {scene}, {steps} steps, serial vs threads={threads} "
-          f"(OMP_WAIT_POLICY {', '.join(policies)})", flush=True)
+          f"(OpenMP waiting: {', '.join(policies)})", flush=True)
     kept = {p: [] for p in policies}
     for k in range(pairs):
         w = _wait_quiet()
@@ -366,13 +412,24 @@ def main(argv=None):
     ap.add_argument("--quiet-pairs", type=int, default=0, metavar="K",
                     help="instead: K pairs (serial, threads=2), each after a quiet spell, with "
                          "the CPU other processes used during each run")
-    ap.add_argument("--wait-policies", default="passive",
-                    help="--quiet-pairs: OMP_WAIT_POLICY values for the threaded runs of each "
-                         "pair (comma-separated: passive, active)")
+    ap.add_argument("--ab", type=int, default=0, metavar="K",
+                    help="instead: K rounds of serial and threads=2 blocks alternating in one "
+                         "process (--steps per block; default 100, 25 for S1/D1)")
+    ap.add_argument("--wait-policies", default="default",
+                    help="OpenMP waiting of the threaded runs (comma-separated: default = "
+                         "pydpm's GOMP_SPINCOUNT=5000, passive, active, spin=N); with "
+                         "--repeat, threads=2 runs once per policy in each round")
     a = ap.parse_args(argv)
     if a.worker:
         a.steps = a.steps or 200
         return worker(a)
+    if a.ab:
+        print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
+        print(f"# load average before: {os.getloadavg()}")
+        for scene in a.scenes.split(","):
+            ab_rounds(scene, a.steps or (250 if scene in ("s1", "d1", "le1") else 100), a.ab)
+        print(f"# load average after: {os.getloadavg()}")
+        return None
     if a.quiet_pairs:
         for scene in a.scenes.split(","):
             steps = a.steps or (2000 if scene in ("s1", "d1", "le1") else 400)
@@ -388,6 +445,8 @@ def main(argv=None):
             steps = max(steps // 10, 20)
         confs = [("serial", dict(threads=0)), ("2 serial", dict(pair=True)),
                  ("threads=1", dict(threads=1)), ("threads=2", dict(threads=2))]
+        confs += [(f"threads=2 {pol}", dict(threads=2, policy=pol))
+                  for pol in a.wait_policies.split(",") if pol != "default"]
         if have_mpi:
             confs += [("ranks=1", dict(ranks=1)), ("ranks=2", dict(ranks=2))]
             if a.rebalance_compare:

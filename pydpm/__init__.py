@@ -15,6 +15,21 @@ A Python API over typed Cython kernels, in the spirit of MercuryDPM::
 """
 __version__ = "0.1.0"
 
+import os as _os
+
+# How the engine's OpenMP threads wait between parallel regions. libgomp reads this once,
+# when the compiled modules load (below), so it is set here unless the user chose a policy.
+# A step opens ~6 parallel regions and a rebuild ~18. Sleeping at once (OMP_WAIT_POLICY=
+# passive) costs ~80 us per region start on a VM (futex wake-up), ~16 % of a 3 ms step of
+# 10^5 particles; libgomp's default spins ~300,000 rounds (milliseconds), which a machine
+# shared with other jobs punishes hard (a spinning thread holds the core the thread with
+# the work needs). GOMP_SPINCOUNT=5000 (~0.1 ms) bridges the serial gaps inside a step
+# (region start ~1 us) and bounds what a spin can waste. benchmarks/SCALING.md has the figures.
+if "OMP_WAIT_POLICY" not in _os.environ and "GOMP_SPINCOUNT" not in _os.environ:
+    _os.environ["GOMP_SPINCOUNT"] = "5000"
+OPENMP_WAIT = {k: _os.environ[k] for k in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")
+               if k in _os.environ}
+
 from . import laws  # noqa: E402
 from .errors import (ConfigurationError, PydpmWarning, RestartError,  # noqa: E402
                      SimulationError, UnstableTimeStepWarning)
@@ -41,6 +56,7 @@ def show_config(file=None) -> dict:
         "debug_cython (PYDPM_DEBUG_CYTHON)": _config.DEBUG,
         "openmp (PYDPM_OPENMP)": _config.OPENMP,
         "openmp_max_threads": _config.openmp_max_threads(),
+        "openmp_wait (at import)": ", ".join(f"{k}={v}" for k, v in OPENMP_WAIT.items()) or "libgomp default",
         "native (PYDPM_NATIVE)": _config.NATIVE,
         "optimized": _config.OPTIMIZED,
     }

@@ -667,7 +667,9 @@ class Simulation:
             # block costs collectives, and run_block steps in Python (Ctrl-C stays responsive)
             n = par.n_global // max(par.size, 1)
             return max(50, 200_000 // max(n, 1))
-        return max(1, 200_000 // max(self.particles.n, 1))
+        # ~10^6 particle-steps: 10 steps of 10^5 particles, 30-200 ms; a block's end costs the
+        # Python glue (~0.1 ms) and a separate closing kick (Engine._steps fuses it otherwise)
+        return max(1, 1_000_000 // max(self.particles.n, 1))
 
     def _steps_until(self, ev):
         if isinstance(ev, Trigger):

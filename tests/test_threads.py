@@ -103,3 +103,20 @@ def test_threaded_fast_path_both_layouts_identical_for_1_2_3_threads(shuffle):
     wf = np.array([w.force for w in ser.walls])
     np.testing.assert_allclose(np.array([w.force for w in runs[0].walls]), wf, rtol=1e-9,
                                atol=1e-12 * np.abs(wf).max())
+
+
+def test_openmp_wait_default_and_user_choice():
+    """pydpm sets GOMP_SPINCOUNT=5000 before its compiled modules load (libgomp reads it
+    then), unless the environment already has a wait policy."""
+    import os
+    import subprocess
+    import sys
+    code = "import os, pydpm; print(pydpm.OPENMP_WAIT, os.environ.get('GOMP_SPINCOUNT'))"
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "{'GOMP_SPINCOUNT': '5000'} 5000", out
+    env["OMP_WAIT_POLICY"] = "passive"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "{'OMP_WAIT_POLICY': 'passive'} None", out

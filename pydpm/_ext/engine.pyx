@@ -191,11 +191,16 @@ cdef inline void kick_one(int i, double h, const unsigned char* fixed, const dou
 cdef inline void kick_drift_one(int i, double h, double dt, int pred,
                                 const unsigned char* fixed, const double* im,
                                 const double* ii, double* x, double* v, double* w,
-                                const double* f, const double* t, double* vd,
-                                double* wd) noexcept nogil:
+                                double* f, double* t, double* vd,
+                                double* wd, bint pend, bint finit, double gx, double gy,
+                                double gz) noexcept nogil:
     # kick_one, then (predictor) the second-order estimate of v(t + dt) for the dashpots,
-    # vd = v + h F/m, wd = w + h T/I (fixed particles: their v, w), then x += dt v
-    cdef double hm, hi, f0, f1, f2, t0, t1, t2, v0, v1, v2, w0, w1, w2
+    # vd = v + h F/m, wd = w + h T/I (fixed particles: their v, w), then x += dt v.
+    # pend: the last step's closing kick (kick_one with the same F, T) comes first, in the
+    # same pass, with the same operations (so the same numbers as two passes). finit: F and
+    # T are read here for the last time before the next force pass, which starts from
+    # F = m g, T = 0: they are set to that here (Engine._forces skips its own pass).
+    cdef double hm, hi, f0, f1, f2, t0, t1, t2, v0, v1, v2, w0, w1, w2, m
     cdef Py_ssize_t b = 3 * <Py_ssize_t>i
     v0 = v[b]
     v1 = v[b + 1]
@@ -212,6 +217,13 @@ cdef inline void kick_drift_one(int i, double h, double dt, int pred,
         t0 = t[b]
         t1 = t[b + 1]
         t2 = t[b + 2]
+        if pend:
+            v0 = v0 + hm * f0
+            v1 = v1 + hm * f1
+            v2 = v2 + hm * f2
+            w0 = w0 + hi * t0
+            w1 = w1 + hi * t1
+            w2 = w2 + hi * t2
         v0 = v0 + hm * f0
         v1 = v1 + hm * f1
         v2 = v2 + hm * f2
@@ -241,6 +253,15 @@ cdef inline void kick_drift_one(int i, double h, double dt, int pred,
     x[b] = x[b] + dt * v0
     x[b + 1] = x[b + 1] + dt * v1
     x[b + 2] = x[b + 2] + dt * v2
+    if finit:
+        # as Engine._forces' first pass
+        m = 1.0 / im[i] if im[i] > 0.0 else 0.0
+        f[b] = m * gx
+        f[b + 1] = m * gy
+        f[b + 2] = m * gz
+        t[b] = 0.0
+        t[b + 1] = 0.0
+        t[b + 2] = 0.0
 
 
 cdef inline void law_needs(Ctx* c, int pred) noexcept nogil:
@@ -409,13 +430,17 @@ cdef class Engine:
     # it) and, when not phased, the particles chunks 1.. touch (ascending: the gather)
     cdef int[::1] touch_list
     cdef unsigned char[::1] touch_mask
-    cdef int ntouch
-    cdef bint phased                  # no particle is touched by two even or two odd chunks
+    cdef readonly int ntouch
+    cdef readonly bint phased                  # no particle is touched by two even or two odd chunks
     # threaded _kick_drift counts the particles beyond the rebuild limit in the same pass;
     # _moved_too_far takes the count when its limit is the same (else it counts again)
     cdef int far_pre
     cdef double far_pre_lim
     cdef bint far_pre_valid
+    # _steps' fused passes: the closing kick of the last step is still to be applied (by the
+    # next _kick_drift); F = m g and T = 0 already (the next _forces skips its first pass)
+    cdef bint kick_pending
+    cdef bint f_ready
     cdef int wcut[WCHUNKS + 1]        # threaded fast walls: chunk ch is q in [wcut[ch], ..[ch+1])
     cdef double[::1] wfbuf            # per-chunk wall force and torque sums (6 nw per chunk)
     cdef public int le_on, le_f, le_g
@@ -511,6 +536,8 @@ cdef class Engine:
         """Point the engine at the particle buffers (called whenever they are reallocated).
         Sets nlocal = n (every particle owned); a caller with ghosts sets nlocal afterwards."""
         self.bound = True
+        self.f_ready = False
+        self.kick_pending = False
         self.n = n
         self.nlocal = n
         self.x = x
@@ -648,6 +675,7 @@ cdef class Engine:
         cdef int k, a
         if not self.bound:
             raise RuntimeError("Engine.rebuild: no particles bound (call bind_particles first)")
+        self.f_ready = False                # (particles may be sorted, added or removed)
         from time import perf_counter
         ph = self.rebuild_phases
         if ph is None:
@@ -1732,7 +1760,9 @@ cdef class Engine:
         cdef int rec_last
         for s in range(nmax):
             if not self.mid_step:
-                self._kick_drift()
+                # fused: the last step's closing kick, this step's kick and drift, the force
+                # reset, the rebuild test: one pass over the particles (the same numbers)
+                self._kick_drift(True)
                 if self._moved_too_far():
                     self.mid_step = True
                     return s
@@ -1741,7 +1771,13 @@ cdef class Engine:
             if self.nhook:
                 rec_last |= self._hooks_record(self.step + 1)
             self._forces(rec_last, self.dt, 1 if self.predict else 0)
-            self._kick()
+            if s < nmax - 1 and not self.error and not (
+                    self.nhook and self._hooks_due(self.step + 1)):
+                # the closing kick goes into the next step's first pass: nothing reads v
+                # or w in between (a hook due after this step would)
+                self.kick_pending = True
+            else:
+                self._kick()
             self.step += 1
             if self.error:
                 return s + 1
@@ -1750,6 +1786,14 @@ cdef class Engine:
         return nmax
 
     # ---- compiled CG hooks (see cg_hook.pxd)
+    cdef bint _hooks_due(self, long long st) noexcept nogil:
+        """Some hook is called after step `st` (_call_hooks' rule)."""
+        cdef int h
+        for h in range(self.nhook):
+            if st % self.hook_every[h] == 0 and st != self.hook_last[h]:
+                return True
+        return False
+
     cdef int _hooks_record(self, long long step) noexcept nogil:
         """The record flags the hooks due after step `step` need: CG_REC_PSUM for those that
         read pair sums, CG_REC_LIGHT for the others that need contacts."""
@@ -1915,7 +1959,11 @@ cdef class Engine:
                     self.pdir = np.empty((max(self.npairs, 1) + self.npairs // 4, 11))
                 break
 
-    cdef void _kick_drift(self) noexcept nogil:
+    cdef void _kick_drift(self, bint fuse=False) noexcept nogil:
+        """Kick (half a step), predictor, drift; the walls move. Counts in the same pass the
+        particles beyond the rebuild limit (_moved_too_far takes the count). fuse (_steps
+        only): apply the closing kick the last step left pending (kick_pending), and leave
+        F = m g, T = 0 for the force pass that follows (f_ready)."""
         cdef int i, n = self.n, nth = self.threads
         cdef double h = 0.5 * self.dt, dt = self.dt
         cdef double* x = &self.x[0, 0] if n else NULL
@@ -1931,27 +1979,37 @@ cdef class Engine:
         cdef int pred = self.predict
         cdef const double* xr = &self.xref[0, 0] if n else NULL
         cdef double le, half, lim, dx, dy, dz
+        cdef double gx = self.g[0], gy = self.g[1], gz = self.g[2]
+        cdef bint pend = self.kick_pending and fuse
+        cdef bint finit = fuse
         cdef int far = 0
-        self.far_pre_valid = False
+        self.kick_pending = False
+        # the limit _moved_too_far will use (with the offset after this step's advance)
+        le = fabs(self.le_offset + self.le_U * dt - self.le_offset_ref) if self.le_on \
+            else 0.0
+        half = 0.5 * (self.skin - le)
+        lim = half * half
         if nth <= 0:
             for i in range(n):
-                kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd)
-        else:
-            # the limit _moved_too_far will use (with the offset after this step's advance)
-            le = fabs(self.le_offset + self.le_U * dt - self.le_offset_ref) if self.le_on \
-                else 0.0
-            half = 0.5 * (self.skin - le)
-            lim = half * half
-            for i in prange(n, nogil=True, schedule="dynamic",
-                    chunksize=PCHUNK, num_threads=nth):
-                kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd)
+                kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd, pend,
+                               finit, gx, gy, gz)
                 dx = x[3 * i] - xr[3 * i]
                 dy = x[3 * i + 1] - xr[3 * i + 1]
                 dz = x[3 * i + 2] - xr[3 * i + 2]
                 far += (dx * dx + dy * dy + dz * dz) > lim
-            self.far_pre = far
-            self.far_pre_lim = lim
-            self.far_pre_valid = True
+        else:
+            for i in prange(n, nogil=True, schedule="dynamic",
+                    chunksize=PCHUNK, num_threads=nth):
+                kick_drift_one(i, h, dt, pred, fx, im, ii, x, v, w, f, t, vd, wd, pend,
+                               finit, gx, gy, gz)
+                dx = x[3 * i] - xr[3 * i]
+                dy = x[3 * i + 1] - xr[3 * i + 1]
+                dz = x[3 * i + 2] - xr[3 * i + 2]
+                far += (dx * dx + dy * dy + dz * dz) > lim
+        self.far_pre = far
+        self.far_pre_lim = lim
+        self.far_pre_valid = True
+        self.f_ready = finit
         self.time += dt
         if self.le_on:
             self.le_offset += self.le_U * dt
@@ -2038,6 +2096,10 @@ cdef class Engine:
         cdef double* xr = &self.xref[0, 0] if n else NULL
         if self.wall_disp > 0.5 * self.skin:
             return True
+        if self.far_pre_valid and self.far_pre_lim == lim:
+            # counted by _kick_drift
+            self.far_pre_valid = False
+            return self.far_pre > 0
         if nth <= 0:
             for i in range(n):
                 dx = x[3 * i] - xr[3 * i]
@@ -2047,9 +2109,6 @@ cdef class Engine:
                 if d2 > lim:
                     return True
             return False
-        if self.far_pre_valid and self.far_pre_lim == lim:
-            self.far_pre_valid = False
-            return self.far_pre > 0
         for i in prange(n, nogil=True, schedule="dynamic",
                 chunksize=PCHUNK, num_threads=nth):
             dx = x[3 * i] - xr[3 * i]
@@ -2160,6 +2219,7 @@ cdef class Engine:
         cdef int early, nfar, fast, pw
         cdef const double* cim
         cdef double* pcol
+        cdef bint fready
         self._fill_ctx(&c, record, dt_hist, pred)
         if record & CG_REC_PSUM:
             # pair sums from the serial fast loop only; elsewhere light records (cg_hook.pxd)
@@ -2186,21 +2246,25 @@ cdef class Engine:
             for a in range(3):
                 self.wforce[k, a] = 0.0
                 self.wtorque[k, a] = 0.0
+        fready = self.f_ready
+        self.f_ready = False
         if nth <= 0:
-            for i in range(n):
-                m = 1.0 / cim[i] if cim[i] > 0.0 else 0.0
-                f[3 * i] = m * gx
-                f[3 * i + 1] = m * gy
-                f[3 * i + 2] = m * gz
-                t[3 * i] = 0.0
-                t[3 * i + 1] = 0.0
-                t[3 * i + 2] = 0.0
-                if pcol != NULL:
-                    # m g in the pair sums' columns dz (psum_force_column)
-                    pcol[0] = m * gx
-                    pcol[3] = m * gy
-                    pcol[6] = m * gz
-                    pcol += pw
+            if not fready or pcol != NULL:
+                for i in range(n):
+                    m = 1.0 / cim[i] if cim[i] > 0.0 else 0.0
+                    if not fready:
+                        f[3 * i] = m * gx
+                        f[3 * i + 1] = m * gy
+                        f[3 * i + 2] = m * gz
+                        t[3 * i] = 0.0
+                        t[3 * i + 1] = 0.0
+                        t[3 * i + 2] = 0.0
+                    if pcol != NULL:
+                        # m g in the pair sums' columns dz (psum_force_column)
+                        pcol[0] = m * gx
+                        pcol[3] = m * gy
+                        pcol[6] = m * gz
+                        pcol += pw
             # early out: a candidate beyond reach (with the largest interaction range) only
             # drops its history, pair_one is not called (same result). It costs a second
             # distance test on touching pairs, so it is used only while at least 30 % of the
@@ -2268,13 +2332,13 @@ cdef class Engine:
                             self.wforce[k, a] -= buf[a]
                             self.wtorque[k, a] += buf[6 + a]
         else:
-            self._forces_threaded(&c, f, t, gx, gy, gz, nth)
+            self._forces_threaded(&c, f, t, gx, gy, gz, nth, fready)
         if c.psum != NULL:
             self.psum_nd = c.nd
         self._take_error(&c)
 
     cdef void _forces_fast_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
-                                    double gz, int nth) noexcept nogil:
+                                    double gz, int nth, bint fready) noexcept nogil:
         """The fast kernels on threads: the pair list is cut into FAST_CHUNKS fixed chunks,
         each scattered serially (pairs_fast, in list order). Phased (see _ensure_threads):
         the even chunks scatter into f and t (after gravity) in parallel, then the odd ones.
@@ -2293,14 +2357,15 @@ cdef class Engine:
         cdef Py_ssize_t u, nt = self.ntouch
         cdef unsigned char bits
         cdef double* pb
-        for i in prange(n, nogil=True, schedule="dynamic",
-                chunksize=PCHUNK, num_threads=nth):
-            m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
-            f[3 * i] = m * gx
-            f[3 * i + 1] = m * gy
-            f[3 * i + 2] = m * gz
-            for a in range(3):
-                t[3 * i + a] = 0.0
+        if not fready:                      # else _kick_drift did it
+            for i in prange(n, nogil=True, schedule="dynamic",
+                    chunksize=PCHUNK, num_threads=nth):
+                m = 1.0 / c.im[i] if c.im[i] > 0.0 else 0.0
+                f[3 * i] = m * gx
+                f[3 * i + 1] = m * gy
+                f[3 * i + 2] = m * gz
+                for a in range(3):
+                    t[3 * i + a] = 0.0
         for ch in range(FAST_CHUNKS):
             cc[ch] = c[0]
         if self.phased:
@@ -2398,7 +2463,7 @@ cdef class Engine:
                 c.err_value = cc[ch].err_value
 
     cdef void _forces_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
-                               double gz, int nth) noexcept nogil:
+                               double gz, int nth, bint fready) noexcept nogil:
         cdef int i, k, q, a, e, n = self.n, P = self.npairs, Q = self.nq
         cdef double* pf
         cdef double* qf
@@ -2412,7 +2477,7 @@ cdef class Engine:
         if self.fast_path and fast_ok(c, True) and (
                 self.phased or self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1)):
             self.fast_passes += 1
-            self._forces_fast_threaded(c, f, t, gx, gy, gz, nth)
+            self._forces_fast_threaded(c, f, t, gx, gy, gz, nth, fready)
             return
         if not self.csr_built:
             with gil:
