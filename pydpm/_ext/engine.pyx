@@ -2249,16 +2249,22 @@ cdef class Engine:
         fready = self.f_ready
         self.f_ready = False
         if nth <= 0:
-            if not fready or pcol != NULL:
+            if fready and pcol != NULL:
+                # m g in the pair sums' columns dz (psum_force_column), from F = m g
+                for i in range(n):
+                    pcol[0] = f[3 * i]
+                    pcol[3] = f[3 * i + 1]
+                    pcol[6] = f[3 * i + 2]
+                    pcol += pw
+            elif not fready:
                 for i in range(n):
                     m = 1.0 / cim[i] if cim[i] > 0.0 else 0.0
-                    if not fready:
-                        f[3 * i] = m * gx
-                        f[3 * i + 1] = m * gy
-                        f[3 * i + 2] = m * gz
-                        t[3 * i] = 0.0
-                        t[3 * i + 1] = 0.0
-                        t[3 * i + 2] = 0.0
+                    f[3 * i] = m * gx
+                    f[3 * i + 1] = m * gy
+                    f[3 * i + 2] = m * gz
+                    t[3 * i] = 0.0
+                    t[3 * i + 1] = 0.0
+                    t[3 * i + 2] = 0.0
                     if pcol != NULL:
                         # m g in the pair sums' columns dz (psum_force_column)
                         pcol[0] = m * gx
