@@ -218,6 +218,8 @@ cdef inline void kick_drift_one(int i, double h, double dt, int pred,
         t1 = t[b + 1]
         t2 = t[b + 2]
         if pend:
+            # written out twice: as a loop of 1 or 2 rounds GCC's code costs 2 % more
+            # instructions per step (callgrind, CG benchmark scene)
             v0 = v0 + hm * f0
             v1 = v1 + hm * f1
             v2 = v2 + hm * f2
