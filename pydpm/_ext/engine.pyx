@@ -433,8 +433,8 @@ cdef class Engine:
     cdef int[::1] touch_list
     cdef unsigned char[::1] touch_mask
     cdef readonly int ntouch
-    cdef readonly bint phased                  # no particle is touched by two even or two odd chunks
-    # threaded _kick_drift counts the particles beyond the rebuild limit in the same pass;
+    cdef readonly bint phased         # no particle is touched by two even or two odd chunks
+    # _kick_drift counts the particles beyond the rebuild limit in the same pass;
     # _moved_too_far takes the count when its limit is the same (else it counts again)
     cdef int far_pre
     cdef double far_pre_lim
@@ -2088,7 +2088,10 @@ cdef class Engine:
             wall_handover(&ctx, self.nq)
 
     cdef bint _moved_too_far(self) noexcept nogil:
-        cdef int i, n = self.n, nth = self.threads, far = 0
+        """Some particle moved more than the rebuild limit since the last rebuild (or a wall
+        did). Called right after _kick_drift, which counted the particles beyond the limit;
+        the loop here is the fallback where that count does not apply (a limit that differs)."""
+        cdef int i, n = self.n
         cdef double le = fabs(self.le_offset - self.le_offset_ref) if self.le_on else 0.0
         cdef double half = 0.5 * (self.skin - le)
         cdef double lim = half * half, d2, dx, dy, dz
@@ -2102,22 +2105,14 @@ cdef class Engine:
             # counted by _kick_drift
             self.far_pre_valid = False
             return self.far_pre > 0
-        if nth <= 0:
-            for i in range(n):
-                dx = x[3 * i] - xr[3 * i]
-                dy = x[3 * i + 1] - xr[3 * i + 1]
-                dz = x[3 * i + 2] - xr[3 * i + 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 > lim:
-                    return True
-            return False
-        for i in prange(n, nogil=True, schedule="dynamic",
-                chunksize=PCHUNK, num_threads=nth):
+        for i in range(n):
             dx = x[3 * i] - xr[3 * i]
             dy = x[3 * i + 1] - xr[3 * i + 1]
             dz = x[3 * i + 2] - xr[3 * i + 2]
-            far += (dx * dx + dy * dy + dz * dz) > lim
-        return far > 0
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 > lim:
+                return True
+        return False
 
     cdef void _fill_ctx(self, Ctx* c, int record, double dt_hist, int pred) noexcept nogil:
         # All memoryviews are read into raw pointers once per step: stores into f and t could
