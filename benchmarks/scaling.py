@@ -414,7 +414,7 @@ def main(argv=None):
                          "the CPU other processes used during each run")
     ap.add_argument("--ab", type=int, default=0, metavar="K",
                     help="instead: K rounds of serial and threads=2 blocks alternating in one "
-                         "process (--steps per block; default 100, 25 for S1/D1)")
+                         "process (--steps per block; default 100, 250 for S1/D1/LE1)")
     ap.add_argument("--wait-policies", default="default",
                     help="OpenMP waiting of the threaded runs (comma-separated: default = "
                          "pydpm's GOMP_SPINCOUNT=5000, passive, active, spin=N); with "

@@ -56,7 +56,8 @@ def show_config(file=None) -> dict:
         "debug_cython (PYDPM_DEBUG_CYTHON)": _config.DEBUG,
         "openmp (PYDPM_OPENMP)": _config.OPENMP,
         "openmp_max_threads": _config.openmp_max_threads(),
-        "openmp_wait (at import)": ", ".join(f"{k}={v}" for k, v in OPENMP_WAIT.items()) or "libgomp default",
+        "openmp_wait (at import)":
+            ", ".join(f"{k}={v}" for k, v in OPENMP_WAIT.items()) or "libgomp default",
         "native (PYDPM_NATIVE)": _config.NATIVE,
         "optimized": _config.OPTIMIZED,
     }
