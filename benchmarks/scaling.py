@@ -206,6 +206,54 @@ def ab_rounds(scene, steps, rounds, threads=2):
     return ratios
 
 
+def ab_ranks_worker(scene, steps, rounds):
+    """Under ``mpirun -n 2``: serial and 2 ranks in one invocation, alternating blocks of
+    `steps` steps (the order flips every round). Every rank holds its part of the MPI
+    simulation; rank 0 also holds a serial copy of the whole scene and runs it while rank 1
+    sleeps (polling a non-blocking barrier every 50 us, so its core stays idle as in a serial
+    run). A change of the machine's speed hits both sides of a round alike. Per round the
+    ratio serial time / 2-rank time of its two blocks, their median, and the ratio of the
+    fastest blocks. Wall time (time.perf_counter)."""
+    sim, n = build(argparse.Namespace(scene=scene, threads=0, mpi=True))
+    comm = sim.parallel.comm
+    rank = sim.parallel.rank
+    ser = build(argparse.Namespace(scene=scene, threads=0, mpi=False))[0] if rank == 0 \
+        else None
+    sim.run(steps=2, progress=False)
+    if ser is not None:
+        ser.run(steps=2, progress=False)
+
+    def idle_barrier():
+        req = comm.Ibarrier()
+        while not req.Test():
+            time.sleep(50e-6)
+
+    ratios, ts, tp = [], [], []
+    for k in range(rounds):
+        t = {}
+        for mode in (("serial", "ranks") if k % 2 == 0 else ("ranks", "serial")):
+            idle_barrier()
+            t0 = time.perf_counter()
+            if mode == "ranks":
+                sim.run(steps=steps, progress=False)
+                comm.Barrier()
+            elif ser is not None:
+                ser.run(steps=steps, progress=False)
+            t[mode] = time.perf_counter() - t0
+            idle_barrier()
+        if rank == 0:
+            ts.append(t["serial"])
+            tp.append(t["ranks"])
+            ratios.append(t["serial"] / t["ranks"])
+    if rank == 0:
+        print(f"{scene:6s} N={n:6d} A/B under mpirun -n 2, {rounds} rounds of {steps} steps: "
+              f"serial / 2 ranks per round {' '.join(f'{r:.2f}' for r in ratios)}; median "
+              f"{np.median(ratios):.2f}x, fastest blocks {min(ts) / min(tp):.2f}x "
+              f"(serial {1e3 * min(ts) / steps:.3f} ms/step, 2 ranks "
+              f"{1e3 * min(tp) / steps:.3f} ms/step)", flush=True)
+    return ratios
+
+
 def _timed(a, sim, n):
     if sim.parallel is not None and a.rebalance is not None:
         sim.parallel.rebalance_tolerance = a.rebalance
@@ -415,6 +463,10 @@ def main(argv=None):
     ap.add_argument("--ab", type=int, default=0, metavar="K",
                     help="instead: K rounds of serial and threads=2 blocks alternating in one "
                          "process (--steps per block; default 100, 250 for S1/D1/LE1)")
+    ap.add_argument("--ab-ranks", type=int, default=0, metavar="K",
+                    help="instead: K rounds of serial and 2-rank blocks alternating in one "
+                         "mpirun -n 2 invocation (--steps per block; default as --ab)")
+    ap.add_argument("--ab-ranks-worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--wait-policies", default="default",
                     help="OpenMP waiting of the threaded runs (comma-separated: default = "
                          "pydpm's GOMP_SPINCOUNT=5000, passive, active, spin=N); with "
@@ -423,6 +475,23 @@ def main(argv=None):
     if a.worker:
         a.steps = a.steps or 200
         return worker(a)
+    if a.ab_ranks_worker:
+        return ab_ranks_worker(a.scene, a.steps, a.ab_ranks)
+    if a.ab_ranks:
+        print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
+        print(f"# load average before: {os.getloadavg()}")
+        env = dict(os.environ, OMP_NUM_THREADS="1")
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")
+        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        for scene in a.scenes.split(","):
+            steps = a.steps or (250 if scene in ("s1", "d1", "le1") else 100)
+            subprocess.run(["mpirun", "--oversubscribe", "--bind-to", "none", "-n", "2",
+                            sys.executable, os.path.abspath(__file__), "--ab-ranks-worker",
+                            "--scene", scene, "--steps", str(steps), "--ab-ranks",
+                            str(a.ab_ranks)], env=env, check=True)
+        print(f"# load average after: {os.getloadavg()}")
+        return None
     if a.ab:
         print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
         print(f"# load average before: {os.getloadavg()}")

@@ -84,6 +84,20 @@ def test_two_ranks_match_serial(scene, tmp_path):
                                atol=1e-9 * np.abs(a["wall_force"]).max())
 
 
+def test_fused_passes_on_two_ranks_are_bitwise_the_separate_ones(tmp_path):
+    """The MPI step loop's fused particle passes (Parallel.fuse_passes: the closing kick left
+    pending for the next kick-drift pass, which also resets F = m g, T = 0) against the
+    separate passes, on two ranks over 700 steps of the periodic bed (rebuilds and migrations
+    in between): bit for bit the same states, contact forces and wall forces."""
+    run(["periodic", 700, tmp_path / "f.npz"], 2)
+    run(["periodic", 700, tmp_path / "u.npz", "--no-fuse"], 2)
+    a, b = load(tmp_path / "f.npz"), load(tmp_path / "u.npz")
+    assert int(a["fast_exchanges"]) >= 1 and float(a["migrated"]) > 0
+    for k in ("id", "position", "velocity", "angular_velocity", "contact_force",
+              "wall_force", "kinetic"):
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
 def test_step_flags_by_allreduce_match_serial(tmp_path):
     """The many-ranks path (step flags by an all-reduce, the refresh carries ghosts only),
     forced on two ranks: the same states as serial over 600 steps of the periodic bed."""

@@ -1477,20 +1477,26 @@ cdef class Engine:
         self.recorded = record and not self.error
 
     # ---------------------------------------------------------------- stepping by halves (MPI)
-    def half_step(self):
+    def half_step(self, bint fuse=False):
         """Steps 1-3 of one time step (kick, drift, walls move) for every particle, ghosts
         included (their state is overwritten by their owners afterwards). Returns True if some
         particle or wall moved far enough that the candidate lists must be rebuilt. The
-        caller then rebuilds (or refreshes ghosts) and calls `finish_step`."""
+        caller then rebuilds (or refreshes ghosts) and calls `finish_step`. A closing kick
+        that `finish_step(defer_kick=True)` left pending is applied first, in the same pass.
+        fuse: that pass also leaves F = m g, T = 0 for the next force pass (as `run`'s fused
+        step loop does; a rebuild in between drops it and the force pass sets them itself)."""
         if not self.forces_valid:
             raise RuntimeError("half_step: forces are not valid (call compute_forces first)")
         with nogil:
-            self._kick_drift()
+            self._kick_drift(fuse)
         return bool(self._moved_too_far())
 
-    def finish_step(self, bint record=False):
+    def finish_step(self, bint record=False, bint defer_kick=False):
         """Steps 5-6 of the time step begun by `half_step`: forces (history advanced by dt),
-        last half kick, step count."""
+        last half kick, step count. defer_kick: leave the last half kick pending for the next
+        `half_step`, which applies it in its own pass over the particles (the same numbers;
+        nothing may read v or w in between: `flush_kick` applies it). Not deferred when the
+        step records contacts or ends in an error."""
         self.recorded = False
         if self.needs_rebuild:
             self.rebuild()
@@ -1501,10 +1507,27 @@ cdef class Engine:
         self._ensure_threads()
         with nogil:
             self._forces(1 if record else 0, self.dt, 1 if self.predict else 0)
-            self._kick()
+            if defer_kick and not record and not self.error:
+                self.kick_pending = True
+            else:
+                self._kick()
         self.step += 1
         self.forces_valid = True
         self.recorded = record and not self.error
+
+    def flush_kick(self):
+        """Apply the closing half kick that `finish_step(defer_kick=True)` left pending (if
+        any): v and w are then those at the end of the step."""
+        if self.kick_pending:
+            with nogil:
+                self._kick()
+            self.kick_pending = False
+
+    @property
+    def kick_is_pending(self):
+        """True between `finish_step(defer_kick=True)` and the next `half_step` or
+        `flush_kick`: v and w still lack the step's closing half kick."""
+        return bool(self.kick_pending)
 
     def predicted_velocities(self):
         """The dashpots' estimates of v and w at the end of the step (views of the whole
@@ -1982,7 +2005,8 @@ cdef class Engine:
         cdef const double* xr = &self.xref[0, 0] if n else NULL
         cdef double le, half, lim, dx, dy, dz
         cdef double gx = self.g[0], gy = self.g[1], gz = self.g[2]
-        cdef bint pend = self.kick_pending and fuse
+        # a pending closing kick is applied whether or not the pass fuses the force reset
+        cdef bint pend = self.kick_pending
         cdef bint finit = fuse
         cdef int far = 0
         self.kick_pending = False

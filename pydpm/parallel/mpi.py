@@ -299,6 +299,10 @@ class Parallel:
         # (None or 0: never)
         self.rebalance_tolerance = 0.1
         self.rebalances = 0
+        # the step loop's fused particle passes (as the serial engine's): a step's closing
+        # kick is left pending and applied in the next step's kick-drift pass, which also
+        # sets F = m g, T = 0 for the next force pass; the same numbers as separate passes
+        self.fuse_passes = True
         self.counts = np.zeros(self.size, np.int64)      # owned per rank at the last exchange
         self._imbalance_floor = 0.0
         env = os.environ.get("PYDPM_MPI_DIMS")
@@ -1163,11 +1167,12 @@ class Parallel:
         # rank, would hold up the others at the next refresh; the loop makes no cycles)
         gc_on = _gc.isenabled()
         _gc.disable()
+        fuse = bool(self.fuse_passes)
         try:
             for s in range(nsteps):
                 # a rank whose last step failed does not start another one; all stop together
                 t0 = _time.perf_counter()
-                far = e.half_step() if not e.error else False
+                far = e.half_step(fuse) if not e.error else False
                 tick("half_step", t0)
                 out = self.refresh_ghosts(far, e.error)      # also all ranks' flags
                 if out[1]:
@@ -1175,10 +1180,15 @@ class Parallel:
                 if out[0]:
                     self.exchange()
                 t0 = _time.perf_counter()
-                e.finish_step(record and s == nsteps - 1)
+                # the closing kick waits for the next half_step, except after the block's
+                # last step (finish_step keeps it when it records or fails)
+                e.finish_step(record and s == nsteps - 1, defer_kick=fuse and s < nsteps - 1)
                 tick("finish_step", t0)
                 done += 1
         finally:
+            # v and w at the end of the last step done (a kick is pending only if the loop
+            # was left by an exception right after a deferred one)
+            e.flush_kick()
             if gc_on:
                 _gc.enable()
         # one reduction ends the block: every rank's error code (one count per code, the

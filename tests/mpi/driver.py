@@ -166,6 +166,8 @@ def main(argv=None):
     ap.add_argument("--dims", help="force the rank grid, e.g. 1,1,2")
     ap.add_argument("--rebalance", type=float, default=None,
                     help="re-balancing tolerance (0: off; default: the library's)")
+    ap.add_argument("--no-fuse", action="store_true",
+                    help="separate particle passes in the MPI step loop (Parallel.fuse_passes)")
     ap.add_argument("--profile-every", type=int, default=0,
                     help="sample (y, v_x) of all particles every this many steps")
     a = ap.parse_args(argv)
@@ -181,6 +183,8 @@ def main(argv=None):
         sim.parallel.set_dims([int(v) for v in a.dims.split(",")])
     if a.rebalance is not None and sim.parallel is not None:
         sim.parallel.rebalance_tolerance = a.rebalance
+    if a.no_fuse and sim.parallel is not None:
+        sim.parallel.fuse_passes = False
     prof = []
     if a.profile_every:
         def sample(s):
