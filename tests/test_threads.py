@@ -76,9 +76,10 @@ def _bed(threads, shuffle, steps=300):
 @pytest.mark.skipif(not _config.OPENMP, reason="built without OpenMP")
 @pytest.mark.parametrize("shuffle", [False, True], ids=["phased", "buffered"])
 def test_threaded_fast_path_both_layouts_identical_for_1_2_3_threads(shuffle):
-    """The threaded fast path scatters the even pair chunks, then the odd ones, straight into
-    the forces when no particle is in two chunks of one parity (the pair list follows the
-    particle order), else into chunk buffers added in chunk order; wall contacts go in chunks
+    """The threaded fast path scatters two runs of pair chunks in parallel (each in chunk
+    order), then the two separator chunks, straight into the forces when no particle is in
+    two runs or two separators (the pair list follows the particle order), else into chunk
+    buffers added in chunk order; wall contacts go in chunks
     cut between particles. Either way 1, 2 and 3 threads give identical states and wall
     forces, and the serial run agrees to round-off."""
     runs = [_bed(k, shuffle) for k in (1, 2, 3)]

@@ -153,14 +153,33 @@ def _layout_oracle(e, n):
         k0, k1 = P * ch // 8, P * (ch + 1) // 8
         np.bitwise_or.at(mask, pi[k0:k1], 1 << ch)
         np.bitwise_or.at(mask, pj[k0:k1], 1 << ch)
-    ev, od = mask & 0x55, mask & 0xAA
-    phased = not np.any((ev & (ev - 1)) | (od & (od - 1)))
+    phased = not any(_collides(int(m)) for m in np.unique(mask))
     return phased, 0 if phased else int(np.count_nonzero(mask & 0xFE))
+
+
+def _collides(m):
+    """The phased layout's rule: the 8 chunks form 2 runs (chunks 0-2 and 4-6, each scattered
+    in order, the two in parallel) and 2 separators (3 and 7, scattered after them); a
+    particle may be touched by one run and by one separator at most."""
+    runs = ((m & 0x07) != 0) + ((m & 0x70) != 0)
+    seps = ((m >> 3) & 1) + ((m >> 7) & 1)
+    return runs > 1 or seps > 1
+
+
+def test_phase_rule_matches_the_engine_for_every_touch_mask():
+    """The engine's per-particle phase test (two runs or two separators collide) against the
+    rule above for all 256 masks of 8 chunks; the even/odd split it replaced would accept
+    mask 0b00010010 (chunks 1 and 4), which two runs in parallel cannot."""
+    from pydpm._ext import engine as E
+    assert E._pair_runs() == (8, 2, 4)
+    for m in range(256):
+        assert bool(E._phase_collides(m)) == _collides(m), bin(m)
+    assert _collides(0b00010010) and not _collides(0b00001111) and _collides(0b10001000)
 
 
 def _layer(threads):
     """A monolayer of 4800 spheres on a floor in lattice order: the pair list runs along the
-    particle order, so the 8 chunks of the fast path touch disjoint particles per parity."""
+    particle order, so the 8 chunks of the fast path overlap their neighbours only (phased)."""
     sp = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(), tangential=laws.SlidingFriction())
     s = sp.add("g", 2500.0)
     sp["g", "g"] = laws.LinearViscoelastic.from_collision(tc=2e-4, e=0.7, mass=s.mass(1e-3)) | {

@@ -37,12 +37,21 @@ cdef enum:
 
 cdef enum:
     # threaded fast path: the pair list is cut into this many fixed chunks, each scattered
-    # serially in list order: even chunks, then odd ones, straight into F and T when no
-    # particle is in two chunks of one parity, else into own buffers summed in chunk order
-    # (independent of the thread count either way)
-    # (dynamic schedule: a thread slowed down by another process takes fewer chunks; at most
-    # 8: every chunk has one bit in the uint8 touch_mask)
+    # serially in list order: in runs and separators (PAIR_RUNS) straight into F and T when
+    # no particle is in two runs or two separators, else into own buffers summed in chunk
+    # order (independent of the thread count either way)
+    # (at most 8: every chunk has one bit in the uint8 touch_mask)
     FAST_CHUNKS = 8
+    # phased threaded fast path: the chunks form PAIR_RUNS runs (run r: chunks r K/R ..
+    # (r + 1) K/R - 2, K = FAST_CHUNKS, R = PAIR_RUNS), each followed by one separator chunk;
+    # the runs scatter in parallel, each in chunk order, then the separators. Each run sweeps
+    # along the pair list as the serial loop does, so the particles a chunk shares with the
+    # next one are still in cache (an even/odd split, R = K/2, re-reads them from memory:
+    # threads=1 was 12-17 % slower than serial with it on a 10^5-particle dense bed). R is
+    # fixed, so the result does not depend on the thread count; at most R threads scatter
+    # pairs at once.
+    PAIR_RUNS = 2
+    RUN_LEN = 4             # FAST_CHUNKS / PAIR_RUNS: chunks per run, its separator included
     # threaded per-particle and per-contact loops: dynamic schedule in blocks of this many
     # (each index is computed alone, so the result does not depend on the schedule)
     PCHUNK = 2048
@@ -433,7 +442,7 @@ cdef class Engine:
     cdef int[::1] touch_list
     cdef unsigned char[::1] touch_mask
     cdef readonly int ntouch
-    cdef readonly bint phased         # no particle is touched by two even or two odd chunks
+    cdef readonly bint phased         # no particle is touched by two runs or two separators
     # _kick_drift counts the particles beyond the rebuild limit in the same pass;
     # _moved_too_far takes the count when its limit is the same (else it counts again)
     cdef int far_pre
@@ -1625,7 +1634,6 @@ cdef class Engine:
             return
         cdef Py_ssize_t n = self.n, P = self.npairs, k, i, ch, k0, k1, nt = 0
         cdef unsigned char bit
-        cdef unsigned char ev, od
         cdef bint phased = True
         if self.touch_mask.shape[0] < n or self.touch_list.shape[0] < n:
             self.touch_mask = np.zeros(max(n + n // 4, 1), np.uint8)
@@ -1669,14 +1677,12 @@ cdef class Engine:
                 if tm[i] & 0xFE:
                     tl[nt] = <int>i
                     nt += 1
-                ev = tm[i] & 0x55
-                od = tm[i] & 0xAA
-                if (ev & (ev - 1)) or (od & (od - 1)):
+                if two_in_phase(tm[i]):
                     phased = False
         self.ntouch = <int>nt
-        # phased: the even chunks touch disjoint particles, and so do the odd ones (the pair
-        # list runs along the particle order, chunks overlap their neighbours only): the
-        # even chunks then scatter straight into f and t in parallel, then the odd ones
+        # phased: the runs touch disjoint particles, and so do the separators (the pair list
+        # runs along the particle order, chunks overlap their neighbours only): the runs
+        # then scatter straight into f and t in parallel, then the separators
         self.phased = phased
         if phased:
             self.ntouch = 0                     # nothing to gather
@@ -1717,7 +1723,7 @@ cdef class Engine:
 
     def thread_layout(self):
         """Threaded mode, after the first force pass of the current lists (diagnostics,
-        tests): {"phased": the fast path's even/odd chunk phases apply (else chunk buffers
+        tests): {"phased": the fast path's run/separator phases apply (else chunk buffers
         and a gather), "gathered": particles the gather visits, "wall_cuts": the wall
         chunks' bounds}."""
         return {"phased": bool(self.phased), "gathered": int(self.ntouch),
@@ -2396,13 +2402,20 @@ cdef class Engine:
         for ch in range(FAST_CHUNKS):
             cc[ch] = c[0]
         if self.phased:
-            for ph in range(2):
-                for u in prange((FAST_CHUNKS + 1 - ph) // 2, nogil=True, schedule="dynamic",
-                                chunksize=1, num_threads=nth):
-                    ch = 2 * u + ph
+            # the runs, each in chunk order, in parallel; then the separator chunks
+            for u in prange(PAIR_RUNS, nogil=True, schedule="dynamic", chunksize=1,
+                            num_threads=nth):
+                for ph in range(RUN_LEN - 1):
+                    ch = u * RUN_LEN + ph
                     k0 = (P * ch) // FAST_CHUNKS
                     k1 = (P * (ch + 1)) // FAST_CHUNKS
                     nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <char>0)
+            for u in prange(PAIR_RUNS, nogil=True, schedule="dynamic", chunksize=1,
+                            num_threads=nth):
+                ch = u * RUN_LEN + RUN_LEN - 1
+                k0 = (P * ch) // FAST_CHUNKS
+                k1 = (P * (ch + 1)) // FAST_CHUNKS
+                nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <char>0)
             nt = 0                              # nothing to gather
         else:
             for ch in prange(FAST_CHUNKS, nogil=True, schedule="dynamic", chunksize=1,
@@ -4108,7 +4121,26 @@ cdef void touch_chunk(const int* pi, const int* pj, Py_ssize_t k0, Py_ssize_t k1
             pydpm_or_u8(&tm[b], bit)
 
 
+def _phase_collides(int mask):
+    """(tests) two_in_phase for a touch mask: 1 if the chunks whose bits are set in mask
+    include two runs or two separators (then the phased fast path cannot scatter them)."""
+    return two_in_phase(<unsigned char>mask)
+
+
+def _pair_runs():
+    """(tests) the phased fast path's layout: (FAST_CHUNKS, PAIR_RUNS, RUN_LEN)."""
+    return FAST_CHUNKS, PAIR_RUNS, RUN_LEN
+
+
+cdef inline unsigned char run_mask(int r) noexcept nogil:
+    # the bits of run r's chunks (its separator excluded)
+    return <unsigned char>(((1 << (RUN_LEN - 1)) - 1) << (r * RUN_LEN))
+
+
 cdef inline int two_in_phase(unsigned char m) noexcept nogil:
-    # 1 if two even or two odd chunks touch the particle (the phases would collide)
-    cdef unsigned char ev = m & 0x55, od = m & 0xAA
-    return 1 if ((ev & (ev - 1)) or (od & (od - 1))) else 0
+    # 1 if two runs or two separator chunks touch the particle (the phases would collide)
+    cdef int r, runs = 0, seps = 0
+    for r in range(PAIR_RUNS):
+        runs += (m & run_mask(r)) != 0
+        seps += (m >> (r * RUN_LEN + RUN_LEN - 1)) & 1
+    return 1 if (runs > 1 or seps > 1) else 0
