@@ -206,52 +206,123 @@ def ab_rounds(scene, steps, rounds, threads=2):
     return ratios
 
 
+def _capacity_report(kind, scene, n, steps, ser, par, pair):
+    """Per round: speed-up s = serial / parallel, the machine's capacity c = 2 serial / pair
+    (two independent serial copies at once: the best any 2-way split could do in that round)
+    and their ratio s / c; medians over the rounds."""
+    s = [a / b for a, b in zip(ser, par)]
+    c = [2 * a / b for a, b in zip(ser, pair)]
+    e = [x / y for x, y in zip(s, c)]
+    print(f"{scene:6s} N={n:6d} {kind}, {len(ser)} rounds of {steps} steps: speed-up median "
+          f"{np.median(s):.2f}x (rounds {' '.join(f'{x:.2f}' for x in s)}); 2-copy capacity "
+          f"median {np.median(c):.2f}x (rounds {' '.join(f'{x:.2f}' for x in c)}); speed-up / "
+          f"capacity median {np.median(e):.2f} (rounds {' '.join(f'{x:.2f}' for x in e)}); "
+          f"serial {1e3 * min(ser) / steps:.3f} ms/step at best", flush=True)
+    return dict(scene=scene, kind=kind, steps=steps, speedup=s, capacity=c, ratio=e)
+
+
+def ab_capacity(scene, steps, rounds, threads=2):
+    """Threads against the machine's capacity, in one process. Two identical copies A, B of
+    the scene; each round runs, in an order that rotates: both serial one after the other
+    (the serial time per copy), both with `threads` threads one after the other (the
+    threaded time per copy), and both serial at the same time on two Python threads (the
+    engine releases the GIL in its compiled blocks: the time two serial copies take side by
+    side). A and B run the same steps, so their work stays alike. Wall time."""
+    import threading
+    a = argparse.Namespace(scene=scene, threads=0, mpi=False)
+    sims = [build(a)[0], build(a)[0]]
+    n = sims[0].particles.n
+    for sim in sims:
+        sim.run(steps=2, progress=False)
+
+    def one_by_one(th):
+        for sim in sims:
+            sim.engine.set_threads(th)
+            sim.run(steps=1, progress=False)          # the mode's set-up, not timed
+        t0 = time.perf_counter()
+        for sim in sims:
+            sim.run(steps=steps, progress=False)
+        return (time.perf_counter() - t0) / 2
+
+    def side_by_side():
+        for sim in sims:
+            sim.engine.set_threads(0)
+            sim.run(steps=1, progress=False)
+        go = threading.Barrier(3)
+
+        def work(sim):
+            go.wait()
+            sim.run(steps=steps, progress=False)
+        ts = [threading.Thread(target=work, args=(sim,)) for sim in sims]
+        for t in ts:
+            t.start()
+        go.wait()
+        t0 = time.perf_counter()
+        for t in ts:
+            t.join()
+        return time.perf_counter() - t0
+
+    ser, par, pair = [], [], []
+    kinds = ("serial", "threads", "pair")
+    for k in range(rounds):
+        got = {}
+        for kind in kinds[k % 3:] + kinds[:k % 3]:
+            got[kind] = one_by_one(0) if kind == "serial" else (
+                one_by_one(threads) if kind == "threads" else side_by_side())
+        ser.append(got["serial"])
+        par.append(got["threads"])
+        pair.append(got["pair"])
+    return _capacity_report(f"threads={threads} in one process", scene, n, steps, ser, par,
+                            pair)
+
+
 def ab_ranks_worker(scene, steps, rounds):
-    """Under ``mpirun -n 2``: serial and 2 ranks in one invocation, alternating blocks of
-    `steps` steps (the order flips every round). Every rank holds its part of the MPI
-    simulation; rank 0 also holds a serial copy of the whole scene and runs it while rank 1
-    sleeps (polling a non-blocking barrier every 50 us, so its core stays idle as in a serial
-    run). A change of the machine's speed hits both sides of a round alike. Per round the
-    ratio serial time / 2-rank time of its two blocks, their median, and the ratio of the
-    fastest blocks. Wall time (time.perf_counter)."""
+    """Under ``mpirun -n 2``: serial, 2 ranks and two serial copies side by side in one
+    invocation, blocks of `steps` steps in an order that rotates every round. Every rank
+    holds its part of the MPI simulation and a serial copy of the whole scene. Serial block:
+    rank 0 runs its copy while rank 1 sleeps (polling a non-blocking barrier every 50 us, so
+    its core stays idle as in a serial run); pair block: both ranks run their copies at
+    once (the machine's 2-copy capacity in that round). A change of the machine's speed hits
+    all blocks of a round alike. Wall time (time.perf_counter)."""
     sim, n = build(argparse.Namespace(scene=scene, threads=0, mpi=True))
     comm = sim.parallel.comm
     rank = sim.parallel.rank
-    ser = build(argparse.Namespace(scene=scene, threads=0, mpi=False))[0] if rank == 0 \
-        else None
+    # every rank holds a serial copy: rank 0's runs alone (serial blocks); both run at once
+    # in the pair blocks (the machine's capacity for two serial copies in that round)
+    ser = build(argparse.Namespace(scene=scene, threads=0, mpi=False))[0]
     sim.run(steps=2, progress=False)
-    if ser is not None:
-        ser.run(steps=2, progress=False)
+    ser.run(steps=2, progress=False)
 
     def idle_barrier():
         req = comm.Ibarrier()
         while not req.Test():
             time.sleep(50e-6)
 
-    ratios, ts, tp = [], [], []
+    ts, tp, tq = [], [], []
+    kinds = ("serial", "ranks", "pair")
     for k in range(rounds):
         t = {}
-        for mode in (("serial", "ranks") if k % 2 == 0 else ("ranks", "serial")):
+        for mode in kinds[k % 3:] + kinds[:k % 3]:
             idle_barrier()
             t0 = time.perf_counter()
             if mode == "ranks":
                 sim.run(steps=steps, progress=False)
                 comm.Barrier()
-            elif ser is not None:
+            elif mode == "pair":
+                # the two serial copies side by side; the block ends when both are done
+                ser.run(steps=steps, progress=False)
+                idle_barrier()
+            elif rank == 0:
                 ser.run(steps=steps, progress=False)
             t[mode] = time.perf_counter() - t0
             idle_barrier()
         if rank == 0:
             ts.append(t["serial"])
             tp.append(t["ranks"])
-            ratios.append(t["serial"] / t["ranks"])
+            tq.append(t["pair"])
     if rank == 0:
-        print(f"{scene:6s} N={n:6d} A/B under mpirun -n 2, {rounds} rounds of {steps} steps: "
-              f"serial / 2 ranks per round {' '.join(f'{r:.2f}' for r in ratios)}; median "
-              f"{np.median(ratios):.2f}x, fastest blocks {min(ts) / min(tp):.2f}x "
-              f"(serial {1e3 * min(ts) / steps:.3f} ms/step, 2 ranks "
-              f"{1e3 * min(tp) / steps:.3f} ms/step)", flush=True)
-    return ratios
+        return _capacity_report("2 ranks under mpirun -n 2", scene, n, steps, ts, tp, tq)
+    return None
 
 
 def _timed(a, sim, n):
@@ -464,9 +535,13 @@ def main(argv=None):
                     help="instead: K rounds of serial and threads=2 blocks alternating in one "
                          "process (--steps per block; default 100, 250 for S1/D1/LE1)")
     ap.add_argument("--ab-ranks", type=int, default=0, metavar="K",
-                    help="instead: K rounds of serial and 2-rank blocks alternating in one "
-                         "mpirun -n 2 invocation (--steps per block; default as --ab)")
+                    help="instead: K rounds of serial, 2-rank and two serial copies side by side "
+                         "in one mpirun -n 2 invocation (--steps per block; default as --ab)")
     ap.add_argument("--ab-ranks-worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--ab-capacity", type=int, default=0, metavar="K",
+                    help="instead: K rounds of serial, threads=2 and two serial copies side "
+                         "by side in one process (the machine's 2-copy capacity in each "
+                         "round); with --ab-ranks the 2-rank worker does the same")
     ap.add_argument("--wait-policies", default="default",
                     help="OpenMP waiting of the threaded runs (comma-separated: default = "
                          "pydpm's GOMP_SPINCOUNT=5000, passive, active, spin=N); with "
@@ -490,6 +565,14 @@ def main(argv=None):
                             sys.executable, os.path.abspath(__file__), "--ab-ranks-worker",
                             "--scene", scene, "--steps", str(steps), "--ab-ranks",
                             str(a.ab_ranks)], env=env, check=True)
+        print(f"# load average after: {os.getloadavg()}")
+        return None
+    if a.ab_capacity:
+        print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
+        print(f"# load average before: {os.getloadavg()}")
+        for scene in a.scenes.split(","):
+            ab_capacity(scene, a.steps or (250 if scene in ("s1", "d1", "le1") else 100),
+                        a.ab_capacity)
         print(f"# load average after: {os.getloadavg()}")
         return None
     if a.ab:
