@@ -165,9 +165,12 @@ def build(a):
     species.add("bead", density=arr["density"])
     species["bead", "bead"] = {"stiffness": arr["kn"], "dissipation": arr["gn"], "mu": arr["mu"],
                                "tangential_stiffness": arr["kt"], "tangential_dissipation": 0.0}
+    # --sort-order (passed to the worker processes through the environment)
+    order = os.environ.get("PYDPM_SCALING_SORT_ORDER", "zyx")
     sim = pydpm.Simulation(species, gravity=arr["gravity"], dt=arr["dt"],
                            domain=(arr["box_lo"], arr["box_hi"]), skin=arr["skin"],
-                           max_overlap=0.9, sort_every=1000, threads=a.threads, comm=comm)
+                           max_overlap=0.9, sort_every=1000, threads=a.threads, comm=comm,
+                           sort_order=order)
     sim.engine.predict = False
     for p, nrm in zip(arr["wall_points"], arr["wall_normals"]):
         sim.add_wall(pydpm.InfinitePlane(nrm, p, species="bead"))
@@ -542,11 +545,15 @@ def main(argv=None):
                     help="instead: K rounds of serial, threads=2 and two serial copies side "
                          "by side in one process (the machine's 2-copy capacity in each "
                          "round); with --ab-ranks the 2-rank worker does the same")
+    ap.add_argument("--sort-order", default="zyx", choices=("zyx", "longest"),
+                    help="Simulation(sort_order=...) of the S1/D1 scenes (default zyx)")
     ap.add_argument("--wait-policies", default="default",
                     help="OpenMP waiting of the threaded runs (comma-separated: default = "
                          "pydpm's GOMP_SPINCOUNT=5000, passive, active, spin=N); with "
                          "--repeat, threads=2 runs once per policy in each round")
     a = ap.parse_args(argv)
+    if a.sort_order != "zyx":
+        os.environ["PYDPM_SCALING_SORT_ORDER"] = a.sort_order
     if a.worker:
         a.steps = a.steps or 200
         return worker(a)

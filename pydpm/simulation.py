@@ -123,6 +123,13 @@ class Simulation:
         Sort the particles in space (by grid cell) every this many steps, for cache locality
         in large runs (as LAMMPS/LIGGGHTS do by default). Particle indices change when they
         are sorted; ids never do. Default: off.
+    sort_order : {"zyx", "longest"}
+        The order of the grid cells the sort follows. "zyx" (default): rows along x, then y,
+        z slowest. "longest": the axis with the most cells slowest and the one with the
+        fewest fastest, so that neighbours are fewer places apart in memory in an elongated
+        box: on a dense bed of 10^5 spheres in a 10:1:2 box 19 % faster serially and 31 %
+        with 2 threads (benchmarks/SCALING.md); on a dilute cloud settling in the same box
+        14 % slower (its pair loop's branches follow height less), so it is not the default.
     threads : int
         0 (default): serial. k >= 1: OpenMP with k threads; contacts are computed in parallel
         and gathered per particle in a fixed order, so the result is the same for every k
@@ -147,7 +154,7 @@ class Simulation:
     def __init__(self, species: SpeciesMatrix, dim: int = 3, gravity=(0.0, 0.0, -9.81),
                  dt=None, domain=None, periodic=(False, False, False), detection=None,
                  skin=None, max_overlap: float = 0.5, seed: int = 0, name: str = "pydpm",
-                 sort_every=None, threads=0, comm=None):
+                 sort_every=None, threads=0, comm=None, sort_order="zyx"):
         if not isinstance(species, SpeciesMatrix):
             raise ConfigurationError(f"species: expected a SpeciesMatrix, got {species!r}")
         self.species = species
@@ -170,6 +177,10 @@ class Simulation:
         self.skin = None if skin is None else V.positive("skin", skin)
         self.sort_every = None if sort_every is None else V.integer("sort_every", sort_every, 1)
         self._last_sort = -(1 << 62)
+        if sort_order not in ("zyx", "longest"):
+            raise ConfigurationError(f"sort_order: expected 'zyx' or 'longest', got "
+                                     f"{sort_order!r}")
+        self.sort_order = sort_order
         self.max_overlap = V.positive("max_overlap", max_overlap)
         self.name = str(name)
         self.seed = V.integer("seed", seed, 0)
@@ -535,8 +546,9 @@ class Simulation:
         self.engine.set_lees_edwards(True, f, g, rate * float(L[g]))
 
     def sort_particles(self):
-        """Reorder the particles along a space-filling order of grid cells (z, y, x rows of
-        cells of the largest interaction diameter); ids stay, indices change."""
+        """Reorder the particles along rows of grid cells (cells of the largest interaction
+        diameter; ``sort_order``: z slowest, then y, x fastest, or the axis with the most
+        cells slowest); ids stay, indices change."""
         p = self.particles
         self._last_sort = self.engine.step
         if p.n < 2:
@@ -545,7 +557,13 @@ class Simulation:
         h = 2.0 * float(p.interaction_radius.max())
         c = np.floor((x - x.min(axis=0)) / h).astype(np.int64)
         nc = c.max(axis=0) + 1
-        key = (c[:, 2] * nc[1] + c[:, 1]) * nc[0] + c[:, 0]
+        if self.sort_order == "longest":
+            axes = np.argsort(-nc, kind="stable")      # slowest first: the most cells
+        else:
+            axes = (2, 1, 0)
+        key = np.zeros(len(c), np.int64)
+        for a in axes:
+            key = key * nc[a] + c[:, a]
         p.reorder(np.argsort(key, kind="stable"))
 
     def set_gravity(self, g):

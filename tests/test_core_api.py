@@ -293,3 +293,42 @@ def test_spatial_sort_keeps_ids_and_dynamics():
     assert not np.array_equal(b.particles.id, np.sort(b.particles.id))   # it did reorder
     np.testing.assert_allclose(xb, xa, rtol=0, atol=1e-12)
     np.testing.assert_allclose(vb, va, rtol=0, atol=1e-9)
+
+
+def test_sort_order_longest_puts_the_longest_axis_slowest():
+    """sort_order="longest": in a box 4:1:2 the particles follow rows of cells with x (the
+    most cells) slowest and y (the fewest) fastest, the dynamics are those of the unsorted
+    run (to round-off), and a restart keeps the setting; a bad value is refused by name."""
+    sp = species(mu=0.4)
+    lo, hi = (0, 0, 0), (0.04, 0.01, 0.02)
+
+    def build(**kw):
+        sim = pydpm.Simulation(sp, gravity=(0, 0, -9.81), domain=(lo, hi), **kw)
+        sim.add_walls(pydpm.box_walls(lo, hi, species="glass"))
+        rng = np.random.default_rng(3)
+        g = [np.arange(1.2e-3, h - 1e-3, 2.5e-3) for h in hi]
+        x = np.array([(a, b, c) for c in g[2] for b in g[1] for a in g[0]])
+        rng.shuffle(x)
+        sim.particles.add_many(x, 1e-3, velocity=rng.normal(0, 0.05, x.shape),
+                               species="glass")
+        return sim
+    a = build()
+    b = build(sort_every=40, sort_order="longest")
+    b.sort_particles()
+    x = b.particles.position
+    c = np.floor((x - x.min(axis=0)) / (2 * b.particles.interaction_radius.max())).astype(int)
+    key = (c[:, 0] * (c[:, 2].max() + 1) + c[:, 2]) * (c[:, 1].max() + 1) + c[:, 1]
+    assert np.all(np.diff(key) >= 0) and not np.all(np.diff(c[:, 2]) >= 0)
+    a.run(steps=200, progress=False)
+    b.run(steps=200, progress=False)
+    oa, ob = np.argsort(a.particles.id), np.argsort(b.particles.id)
+    np.testing.assert_allclose(b.particles.position[ob], a.particles.position[oa], rtol=0,
+                               atol=1e-12)
+    import tempfile
+    from pydpm import io
+    with tempfile.TemporaryDirectory() as d:
+        io.save_restart(b, d + "/r.h5")
+        r = io.load_restart(d + "/r.h5")
+    assert r.sort_order == "longest" and r.sort_every == 40
+    with pytest.raises(pydpm.ConfigurationError, match="sort_order"):
+        pydpm.Simulation(sp, sort_order="xyz")

@@ -47,7 +47,8 @@ cdef enum:
     # the runs scatter in parallel, each in chunk order, then the separators. Each run sweeps
     # along the pair list as the serial loop does, so the particles a chunk shares with the
     # next one are still in cache (an even/odd split, R = K/2, re-reads them from memory:
-    # threads=1 was 12-17 % slower than serial with it on a 10^5-particle dense bed). R is
+    # on a dense bed of 10^5 particles threads=1 ran at 0.91-0.94x the serial speed with
+    # it, 0.96-0.97x with runs, in alternating blocks in one process). R is
     # fixed, so the result does not depend on the thread count; at most R threads scatter
     # pairs at once.
     PAIR_RUNS = 2

@@ -346,6 +346,7 @@ def save_restart(sim, path) -> Path:
             a["n_callbacks"] = len(sim.callbacks)
             # optional features (present in this version of the Simulation/Engine)
             extra = {"sort_every": getattr(sim, "sort_every", None),
+                     "sort_order": getattr(sim, "sort_order", None),
                      "last_sort": getattr(sim, "_last_sort", None),
                      "threads": getattr(sim, "threads", getattr(e, "threads", None)),
                      "lees_edwards": getattr(sim, "lees_edwards", None),
@@ -587,7 +588,7 @@ def load_restart(path, **overrides):
         extra = _unjson(s["extra"], "extra") if "extra" in s else {}
         import inspect
         accepted = inspect.signature(Simulation.__init__).parameters
-        opt = {k: extra[k] for k in ("sort_every", "threads")
+        opt = {k: extra[k] for k in ("sort_every", "threads", "sort_order")
                if extra.get(k) is not None and k in accepted}
         sim = Simulation(species, dim=int(s["dim"]), gravity=np.asarray(s["gravity"], float),
                          dt=None if math.isnan(dt_user) else dt_user, domain=domain,
