@@ -515,6 +515,30 @@ def model(n_rank, band, d, phi, c, L, B, K, faces=6):
     return ng, t, c * n_rank / t
 
 
+def _paired_mode(a, argv):
+    """--ab-ranks, --ab-capacity, --ab: one paired measurement per scene, with the command and
+    the load average before and after."""
+    print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
+    print(f"# load average before: {os.getloadavg()}")
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+    for scene in a.scenes.split(","):
+        steps = a.steps or (250 if scene in ("s1", "d1", "le1") else 100)
+        if a.ab_ranks:
+            subprocess.run(["mpirun", "--oversubscribe", "--bind-to", "none", "-n", "2",
+                            sys.executable, os.path.abspath(__file__), "--ab-ranks-worker",
+                            "--scene", scene, "--steps", str(steps), "--ab-ranks",
+                            str(a.ab_ranks)], env=env, check=True)
+        elif a.ab_capacity:
+            ab_capacity(scene, steps, a.ab_capacity)
+        else:
+            ab_rounds(scene, steps, a.ab)
+    print(f"# load average after: {os.getloadavg()}")
+    return None
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -559,36 +583,8 @@ def main(argv=None):
         return worker(a)
     if a.ab_ranks_worker:
         return ab_ranks_worker(a.scene, a.steps, a.ab_ranks)
-    if a.ab_ranks:
-        print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
-        print(f"# load average before: {os.getloadavg()}")
-        env = dict(os.environ, OMP_NUM_THREADS="1")
-        env.setdefault("OPENBLAS_NUM_THREADS", "1")
-        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
-        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
-        for scene in a.scenes.split(","):
-            steps = a.steps or (250 if scene in ("s1", "d1", "le1") else 100)
-            subprocess.run(["mpirun", "--oversubscribe", "--bind-to", "none", "-n", "2",
-                            sys.executable, os.path.abspath(__file__), "--ab-ranks-worker",
-                            "--scene", scene, "--steps", str(steps), "--ab-ranks",
-                            str(a.ab_ranks)], env=env, check=True)
-        print(f"# load average after: {os.getloadavg()}")
-        return None
-    if a.ab_capacity:
-        print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
-        print(f"# load average before: {os.getloadavg()}")
-        for scene in a.scenes.split(","):
-            ab_capacity(scene, a.steps or (250 if scene in ("s1", "d1", "le1") else 100),
-                        a.ab_capacity)
-        print(f"# load average after: {os.getloadavg()}")
-        return None
-    if a.ab:
-        print(f"# command: python benchmarks/scaling.py {' '.join(argv or sys.argv[1:])}")
-        print(f"# load average before: {os.getloadavg()}")
-        for scene in a.scenes.split(","):
-            ab_rounds(scene, a.steps or (250 if scene in ("s1", "d1", "le1") else 100), a.ab)
-        print(f"# load average after: {os.getloadavg()}")
-        return None
+    if a.ab_ranks or a.ab_capacity or a.ab:
+        return _paired_mode(a, argv)
     if a.quiet_pairs:
         for scene in a.scenes.split(","):
             steps = a.steps or (2000 if scene in ("s1", "d1", "le1") else 400)
