@@ -129,7 +129,8 @@ class Simulation:
         fewest fastest, so that neighbours are fewer places apart in memory in an elongated
         box: on a dense bed of 10^5 spheres in a 10:1:2 box 19 % faster serially and 31 %
         with 2 threads (benchmarks/SCALING.md); on a dilute cloud settling in the same box
-        14 % slower (its pair loop's branches follow height less), so it is not the default.
+        13-16 % slower (its pair loop runs slower, probably because its branches no longer
+        follow the height), so it is not the default.
     threads : int
         0 (default): serial. k >= 1: OpenMP with k threads; contacts are computed in parallel
         and gathered per particle in a fixed order, so the result is the same for every k
