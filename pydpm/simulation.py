@@ -5,6 +5,7 @@ SpeciesMatrix, geometry in the walls, the time loop in the compiled Engine, I/O 
 """
 from __future__ import annotations
 
+import gc as _gc
 import math
 import sys
 import time as _time
@@ -637,7 +638,17 @@ class Simulation:
                 else:
                     for w in hooks:
                         w.bind_compiled(self)
-                    done = self.engine.run(block, record=need_record)
+                    # no cyclic garbage collection inside the compiled block (a rebuild's
+                    # allocations would trigger it, and with a large heap a full collection
+                    # takes milliseconds, while the other threads wait); the block makes no
+                    # cycles
+                    gc_on = _gc.isenabled()
+                    _gc.disable()
+                    try:
+                        done = self.engine.run(block, record=need_record)
+                    finally:
+                        if gc_on:
+                            _gc.enable()
                 if self.engine.error:
                     self._raise_engine_error()
                 if self.parallel is not None:

@@ -332,3 +332,36 @@ def test_sort_order_longest_puts_the_longest_axis_slowest():
     assert r.sort_order == "longest" and r.sort_every == 40
     with pytest.raises(pydpm.ConfigurationError, match="sort_order"):
         pydpm.Simulation(sp, sort_order="xyz")
+
+
+def test_run_leaves_the_garbage_collector_as_it_found_it():
+    """Simulation.run turns cyclic garbage collection off inside each compiled block only
+    (a rebuild within the block runs without it; callbacks between blocks run with it); on
+    before a run, on after it; off before, still off after."""
+    import gc
+    sp = species(mu=0.4)
+    sim = pydpm.Simulation(sp, gravity=(0, 0, -9.81))
+    sim.add_wall(pydpm.InfinitePlane((0, 0, 1), (0, 0, 0), species="glass"))
+    sim.particles.add((0, 0, 0.05), 1e-3, velocity=(0, 0, -2.0), species="glass")
+    sim.particles.add((0.01, 0, 0.05), 1e-3, velocity=(0, 0, -2.0), species="glass")
+    seen, in_block = [], []
+    sim.every(lambda s: seen.append(gc.isenabled()), every_steps=500)
+    sim.run(steps=1, progress=False)
+    det = sim.detection
+    build = det.build
+
+    def spy(*a, **k):
+        in_block.append(gc.isenabled())
+        return build(*a, **k)
+    det.build = spy
+    assert gc.isenabled()
+    sim.run(steps=2000, progress=False)
+    # the falling spheres move past skin/2 many times: rebuilds inside the blocks
+    assert len(in_block) >= 3 and not any(in_block)
+    assert gc.isenabled() and seen and all(seen)
+    gc.disable()
+    try:
+        sim.run(steps=10, progress=False)
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
