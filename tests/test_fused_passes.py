@@ -89,3 +89,33 @@ def test_hook_steps_keep_the_velocities_at_the_step_end():
     np.testing.assert_array_equal(a.particles.velocity, b.particles.velocity)
     assert np.abs(ca.average.momentum).max() > 0
     np.testing.assert_array_equal(ca.average.momentum, cb.average.momentum)
+
+
+@pytest.mark.parametrize("fuse", [False, True])
+def test_halves_with_a_deferred_kick_match_the_separate_passes(fuse):
+    """Engine.finish_step(defer_kick=True) leaves the closing kick pending
+    (kick_is_pending) for the next half_step (with fuse: that pass also resets F = m g,
+    T = 0, as the MPI loop runs it), or for flush_kick: after 300 steps, with rebuilds in
+    between, bit for bit the separate passes."""
+    steps = 300
+    a = bed()
+    by_halves(a, steps)
+    b = bed()
+    e = b.engine
+    r0 = e.rebuilds
+    for s in range(steps):
+        if e.half_step(fuse):
+            assert not e.kick_is_pending
+            e.rebuild()
+        e.finish_step(defer_kick=s < steps - 1 and s % 50 != 7)
+        if s % 50 == 7:
+            assert not e.kick_is_pending       # not deferred: v, w are end-of-step
+        elif s < steps - 1:
+            assert e.kick_is_pending
+        if s % 61 == 3:
+            e.flush_kick()
+            assert not e.kick_is_pending
+    assert e.rebuilds - r0 >= 3 and not e.kick_is_pending
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(a.particles, name), getattr(b.particles, name),
+                                      err_msg=name)
