@@ -633,22 +633,22 @@ class Simulation:
                                   and w not in hooks) or any(
                     getattr(b, "needs_contacts", False) and self._steps_until(b) == block
                     for b in self.boundaries)
-                if self.parallel is not None:
-                    done = self.parallel.run_block(block, need_record)
-                else:
+                if self.parallel is None:
                     for w in hooks:
                         w.bind_compiled(self)
-                    # no cyclic garbage collection inside the compiled block (a rebuild's
-                    # allocations would trigger it, and with a large heap a full collection
-                    # takes milliseconds, while the other threads wait); the block makes no
-                    # cycles
-                    gc_on = _gc.isenabled()
-                    _gc.disable()
-                    try:
-                        done = self.engine.run(block, record=need_record)
-                    finally:
-                        if gc_on:
-                            _gc.enable()
+                # no cyclic garbage collection inside a block of steps (a rebuild's
+                # allocations would trigger it; with a large heap a full collection takes
+                # milliseconds while the other threads, or the other ranks at the next ghost
+                # refresh, wait); the block makes no cycles
+                gc_on = _gc.isenabled()
+                _gc.disable()
+                try:
+                    done = self.parallel.run_block(block, need_record) \
+                        if self.parallel is not None else \
+                        self.engine.run(block, record=need_record)
+                finally:
+                    if gc_on:
+                        _gc.enable()
                 if self.engine.error:
                     self._raise_engine_error()
                 if self.parallel is not None:

@@ -69,7 +69,6 @@ same scene, and ``Simulation`` uses MPI.COMM_WORLD when it was started by mpirun
 """
 from __future__ import annotations
 
-import gc as _gc
 import os
 import time as _time
 
@@ -1163,10 +1162,8 @@ class Parallel:
             e.compute_forces(record=False)
         done = 0
         tick = self._tick
-        # no cyclic garbage collection inside the loop (its pauses, up to a few ms on one
-        # rank, would hold up the others at the next refresh; the loop makes no cycles)
-        gc_on = _gc.isenabled()
-        _gc.disable()
+        # (Simulation.run turns cyclic garbage collection off around the block: its pauses,
+        # up to a few ms on one rank, would hold up the others at the next refresh)
         fuse = bool(self.fuse_passes)
         try:
             for s in range(nsteps):
@@ -1189,8 +1186,6 @@ class Parallel:
             # v and w at the end of the last step done (a kick is pending only if the loop
             # was left by an exception right after a deferred one)
             e.flush_kick()
-            if gc_on:
-                _gc.enable()
         # one reduction ends the block: every rank's error code (one count per code, the
         # highest code present wins, as a maximum would) and the wall forces and torques
         t0 = _time.perf_counter()
