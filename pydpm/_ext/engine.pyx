@@ -2309,14 +2309,18 @@ cdef class Engine:
             fast = self.fast_path and fast_ok(&c)
             if fast:
                 self.fast_passes += 1
-                if c.psum != NULL and c.psum_dz == 2 and c.pw == 10:
-                    nfar = pairs_fast(&c, f, t, 0, P, <int>0)
-                    psum_force_column(&c, n, f)
-                elif c.psum != NULL:
-                    nfar = pairs_fast(&c, f, t, 0, P, <short>0)
+                if c.psum != NULL:
+                    # the pair loop writes light records (for the pair sums: the hooks that
+                    # read records too get them); the pair sums follow in a lean pass of
+                    # their own (pairsum.h pydpm_psum_light)
+                    c.pfl = &self.pfl[0, 0]
+                    nfar = pairs_fast(&c, f, t, 0, P)
+                    c.nd = pydpm_psum_light(0, P, c.pi, c.pj, c.pact, c.pfl, c.x, c.img,
+                                            c.anyper, c.L[0], c.L[1], c.L[2], c.psum_dz,
+                                            c.pw == 18, c.psum_tol, c.psum, c.pdir, c.nd)
                     psum_force_column(&c, n, f)
                 else:
-                    nfar = pairs_fast(&c, f, t, 0, P, <char>0)
+                    nfar = pairs_fast(&c, f, t, 0, P)
             elif early:
                 for k in range(P):
                     i = cpi[k]
@@ -2410,13 +2414,13 @@ cdef class Engine:
                     ch = u * RUN_LEN + ph
                     k0 = (P * ch) // FAST_CHUNKS
                     k1 = (P * (ch + 1)) // FAST_CHUNKS
-                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <char>0)
+                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
             for u in prange(PAIR_RUNS, nogil=True, schedule="dynamic", chunksize=1,
                             num_threads=nth):
                 ch = u * RUN_LEN + RUN_LEN - 1
                 k0 = (P * ch) // FAST_CHUNKS
                 k1 = (P * (ch + 1)) // FAST_CHUNKS
-                nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <char>0)
+                nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
             nt = 0                              # nothing to gather
         else:
             for ch in prange(FAST_CHUNKS, nogil=True, schedule="dynamic", chunksize=1,
@@ -2424,18 +2428,10 @@ cdef class Engine:
                 k0 = (P * ch) // FAST_CHUNKS
                 k1 = (P * (ch + 1)) // FAST_CHUNKS
                 if ch == 0:
-                    # (pair sums are serial only: _forces turns them into light records on
-                    # threads; the branch is a second call site of the versions with them,
-                    # which keeps GCC from inlining them into _forces)
-                    if cc[ch].psum != NULL and cc[ch].psum_dz == 2 and cc[ch].pw == 10:
-                        nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <int>0)
-                    elif cc[ch].psum != NULL:
-                        nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <short>0)
-                    else:
-                        nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1, <char>0)
+                    nfc[ch] = pairs_fast(&cc[ch], f, t, k0, k1)
                 else:
                     nfc[ch] = pairs_fast(&cc[ch], fb + 3 * (ch - 1) * n,
-                                         tb + 3 * (ch - 1) * n, k0, k1, <char>0)
+                                         tb + 3 * (ch - 1) * n, k0, k1)
         # gather, in chunk order, only where a chunk scattered (touch_mask), zeroing the
         # buffers behind it (they stay zero for the next pass); adding a chunk's +0.0 to the
         # others would not change a sum, so this is the sum over all chunks
@@ -2831,72 +2827,14 @@ cdef inline int pair_one(Ctx* c, int k, double* out) noexcept nogil:
 # window meets no contact edge (the window cases call normal_force as the generic path does).
 cdef extern from *:
     """
-    /* The per-particle pair sums of the CG hooks (psum_pair, cg_hook.pxd); the +- update of the
-       contact sums is pairsum.h's */
+    /* The per-particle pair sums of the CG hooks (cg_hook.pxd CG_REC_PSUM) */
     #include "pairsum.h"
-    /* the fabric sums at 10 .. 16 (n (x) n: xx xy xz yy yz zz, and the contact count; 17 a zero
-       pad) of both particles: n = r / |r| as the CG's record path forms it */
-    static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict bj, double r0,
-                                         double r1, double r2)
-    {
-        double inv = r0 * r0 + r1 * r1 + r2 * r2;
-        inv = inv > 0.0 ? 1.0 / inv : 0.0;
-    #if defined(__SSE2__)
-        const __m128d t0 = _mm_set_pd(r0 * r1 * inv, r0 * r0 * inv);
-        const __m128d t1 = _mm_set_pd(r1 * r1 * inv, r0 * r2 * inv);
-        const __m128d t2 = _mm_set_pd(r2 * r2 * inv, r1 * r2 * inv);
-        const __m128d t3 = _mm_set_pd(0.0, 1.0);
-        _mm_storeu_pd(bi + 10, _mm_add_pd(_mm_loadu_pd(bi + 10), t0));
-        _mm_storeu_pd(bi + 12, _mm_add_pd(_mm_loadu_pd(bi + 12), t1));
-        _mm_storeu_pd(bi + 14, _mm_add_pd(_mm_loadu_pd(bi + 14), t2));
-        _mm_storeu_pd(bi + 16, _mm_add_pd(_mm_loadu_pd(bi + 16), t3));
-        _mm_storeu_pd(bj + 10, _mm_add_pd(_mm_loadu_pd(bj + 10), t0));
-        _mm_storeu_pd(bj + 12, _mm_add_pd(_mm_loadu_pd(bj + 12), t1));
-        _mm_storeu_pd(bj + 14, _mm_add_pd(_mm_loadu_pd(bj + 14), t2));
-        _mm_storeu_pd(bj + 16, _mm_add_pd(_mm_loadu_pd(bj + 16), t3));
-    #else
-        const double t[7] = {r0 * r0 * inv, r0 * r1 * inv, r0 * r2 * inv, r1 * r1 * inv,
-                             r1 * r2 * inv, r2 * r2 * inv, 1.0};
-        for (int m = 0; m < 7; m++) {
-            bi[10 + m] += t[m];
-            bj[10 + m] += t[m];
-        }
-    #endif
-    }
     """
-    int pydpm_psum_pair6(double* bi, double* bj, int dz, double tol, double f0, double f1,
-                         double f2, double r0, double r1, double r2) noexcept nogil
-    void pydpm_psum_fabric(double* bi, double* bj, double r0, double r1, double r2) noexcept nogil
-    void pydpm_outer_fr(double* T, double f0, double f1, double f2, double r0, double r1,
-                        double r2) noexcept nogil
-
-
-cdef inline void psum_pair(Ctx* c, Py_ssize_t i, Py_ssize_t j, double f0, double f1, double f2,
-                           double r0, double r1, double r2, int sdz, int spw) noexcept nogil:
-    # the per-particle pair sums of cg_hook.pxd (CG_REC_PSUM): force f on i, branch r = x_i - x_j;
-    # rows of pw (10: the contact sums and a zero pad; 18: also the fabric sums) of psum, i's
-    # and j's updated in place (i's row stays in L1 while i repeats: the list is grouped by i).
-    # The columns T[3 a + dz] (= -+ f_a, exact for every pair) are filled by psum_force_column
-    # after the loop, so a pair costs six products (pairsum.h pydpm_psum_pair6). c's fields
-    # are read once, before the stores (after which they would be re-read). sdz, spw: the
-    # axis and row width as constants (pairs_fast's int version), or -1 (read from c).
-    cdef double* psum = c.psum
-    cdef int pw = c.pw if spw < 0 else spw
-    cdef int dz = c.psum_dz if sdz < 0 else sdz
-    cdef int a
-    cdef double tol = c.psum_tol
-    cdef double* b
-    if pw == 18:
-        pydpm_psum_fabric(psum + pw * i, psum + pw * j, r0, r1, r2)
-    if pydpm_psum_pair6(psum + pw * i, psum + pw * j, dz, tol, f0, f1, f2, r0, r1, r2):
-        # |r_dz| < tol: listed for direct scatter, without column dz (in the rows)
-        b = c.pdir + 11 * c.nd
-        c.nd += 1
-        b[0] = c.x[3 * i + dz]
-        b[1] = b[0] - (r0 if dz == 0 else (r1 if dz == 1 else r2))
-        pydpm_outer_fr(b + 2, f0, f1, f2, r0, r1, r2)
-        for a in range(3):
-            b[2 + 3 * a + dz] = 0.0
+    int pydpm_psum_light(long k0, long k1, const int* pi, const int* pj,
+                         const unsigned char* pact, const double* pfl, const double* x,
+                         const signed char* img, int anyper, double L0, double L1, double L2,
+                         int dz, int fab, double tol, double* psum, double* pdir,
+                         int nd) noexcept nogil
 
 
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:
@@ -2914,18 +2852,13 @@ cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexce
         b += pw
 
 
-cdef inline void fast_records(Ctx* c, bint lit, bint sums, Py_ssize_t k, Py_ssize_t i,
-                              Py_ssize_t j, double q0, double q1, double q2, double d0,
-                              double d1, double d2, int sdz, int spw) noexcept nogil:
-    # what the fast pair loop records of an interacting candidate k (force q on i, branch d):
-    # the light record (lit) and the per-particle pair sums (sums), cg_hook.pxd
-    if lit:
-        c.pact[k] = 1
-        c.pfl[3 * k] = q0
-        c.pfl[3 * k + 1] = q1
-        c.pfl[3 * k + 2] = q2
-    if sums:
-        psum_pair(c, i, j, q0, q1, q2, d0, d1, d2, sdz, spw)
+cdef inline void fast_records(Ctx* c, Py_ssize_t k, double q0, double q1,
+                              double q2) noexcept nogil:
+    # the light record of an interacting candidate k (force q on i), cg_hook.pxd
+    c.pact[k] = 1
+    c.pfl[3 * k] = q0
+    c.pfl[3 * k + 1] = q1
+    c.pfl[3 * k + 2] = q2
 
 
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:
@@ -3023,20 +2956,11 @@ cdef inline void slide_fast(double* s, double n0, double n1, double n2, double v
     ft[2] = f2
 
 
-ctypedef fused sum_mode:
-    # pairs_fast's three compiled versions: without (char) and with (short) the CG pair sums, so
-    # the loop without them carries none of their code; and with them for the common layout
-    # (int: rows of 10, resolved axis z) as constants
-    char
-    short
-    int
-
-
-cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize_t k1,
-                           sum_mode mode) noexcept nogil:
+cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
+                           Py_ssize_t k1) noexcept nogil:
     """Candidate pairs k0 <= k < k1 of a `fast_ok` scene, scattered into f and t in list
-    order. Returns the number of candidates not interacting. ``mode``: a ``short`` for the
-    version that makes the CG pair sums (c.psum), a ``char`` for the one without."""
+    order, with their light records if asked (c.pfl). Returns the number of candidates not
+    interacting."""
     cdef const double* x = c.x
     cdef const double* v = c.v
     cdef const double* w = c.w
@@ -3061,10 +2985,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
     cdef double kn = prm[P_KN], gn = prm[P_GN], kt = prm[P_KT], gt = prm[P_GT]
     cdef double mus = prm[P_MUS], mud = prm[P_MUD], flo = prm[P_FLOOR]
     cdef int a, nfar = 0, si = 0
-    # light records (fast_ok admits no full ones): active flag and force on i per candidate;
-    # or the per-particle pair sums (cg_hook.pxd CG_REC_PSUM)
+    # light records (fast_ok admits no full ones): active flag and force on i per candidate
     cdef bint lit = c.pfl != NULL
-    cdef bint sums = False
     cdef unsigned char* pact = c.pact
     # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
     # wrap-around semantics (-fwrapv), which costs a sign extension per access
@@ -3091,14 +3013,6 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
     cdef double nrm[3]
     cdef double d[3]
     cdef double* hist
-    # the pair sums' layout: read from c per pair (-1), or constants (the int version)
-    cdef int sdz = -1, spw = -1
-    if sum_mode is short:
-        sums = c.psum != NULL
-    if sum_mode is int:
-        sums = c.psum != NULL
-        sdz = 2
-        spw = 10
     for k in range(k0, k1):
         i = pi[k]
         j = pj[k]
@@ -3155,9 +3069,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
             for a in range(3):
                 fi[a] += fn * nrm[a]
                 fj[a] -= fn * nrm[a]
-            if lit or sums:
-                fast_records(c, lit, sums, k, i, j, fn * nrm[0], fn * nrm[1],
-                             fn * nrm[2], d0, d1, d2, sdz, spw)
+            if lit:
+                fast_records(c, k, fn * nrm[0], fn * nrm[1], fn * nrm[2])
             continue
         dist = sqrt(dist2)
         delta = rsum - dist
@@ -3238,8 +3151,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
             fj[0] -= q0
             fj[1] -= q1
             fj[2] -= q2
-            if lit or sums:
-                fast_records(c, lit, sums, k, i, j, q0, q1, q2, d0, d1, d2, sdz, spw)
+            if lit:
+                fast_records(c, k, q0, q1, q2)
             continue
         if pred:
             # laws.pxd normal_force, linear law, a contact whose window meets no edge
@@ -3304,8 +3217,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0, Py_ssize
             fj[0] -= q0
             fj[1] -= q1
             fj[2] -= q2
-        if lit or sums:
-            fast_records(c, lit, sums, k, i, j, q0, q1, q2, d0, d1, d2, sdz, spw)
+        if lit:
+            fast_records(c, k, q0, q1, q2)
     return nfar
 
 

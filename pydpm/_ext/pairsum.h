@@ -1,6 +1,6 @@
-/* The +- updates of per-particle contact sums: the engine's fast pair loop (engine.pyx
-   psum_pair, the CG hooks' pair sums: pydpm_psum_pair6) and the CG accumulator's own pair loop
-   (cg.pyx cg_pair_sums, from light records: pydpm_psum_add). pydpm_psum_add: with a = f / r_z,
+/* The +- updates of per-particle contact sums: the engine's pass over its light records
+   (engine.pyx Engine._forces, the CG hooks' pair sums: pydpm_psum_light) and the CG
+   accumulator's own pair loop (cg.pyx cg_pair_sums, from light records: pydpm_psum_add). pydpm_psum_add: with a = f / r_z,
    T = a (x) r (9 values, T[3 i + j] = a_i r_j, and a zero pad), si -= T and bj += T on rows of
    10 doubles. SSE2
    (baseline on x86-64) packs two doubles per operation; other targets use plain loops. */
@@ -8,6 +8,8 @@
 #define PYDPM_PAIRSUM_H
 
 #include <math.h>
+#include <stdint.h>
+#include <string.h>
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -42,7 +44,7 @@ static inline void pydpm_psum_add(double *__restrict bj, double *__restrict si, 
 #endif
 }
 
-/* The engine's pair sums (engine.pyx psum_pair, cg_hook.pxd CG_REC_PSUM), straight into both
+/* The engine's pair sums (pydpm_psum_light, cg_hook.pxd CG_REC_PSUM), straight into both
    rows bi, bj (in the order of T): with u = r / r_dz, bi -= f (x) u and bj += f (x) u on the six
    columns T[3 a + b], b != dz. Column dz (f_a itself: -+ the pair force) is not touched; the
    engine fills it from the pair forces after the loop. Returns 1 without touching the rows if
@@ -93,17 +95,6 @@ static inline __attribute__((always_inline)) int pydpm_psum_pair6_dz(
     return 0;
 }
 
-static inline int pydpm_psum_pair6(double *__restrict bi, double *__restrict bj, int dz,
-                                   double tol, double f0, double f1, double f2, double r0,
-                                   double r1, double r2)
-{
-    if (dz == 2)
-        return pydpm_psum_pair6_dz(bi, bj, 2, tol, f0, f1, f2, r0, r1, r2);
-    if (dz == 0)
-        return pydpm_psum_pair6_dz(bi, bj, 0, tol, f0, f1, f2, r0, r1, r2);
-    return pydpm_psum_pair6_dz(bi, bj, 1, tol, f0, f1, f2, r0, r1, r2);
-}
-
 /* T = f (x) r (row-major 3x3, T[3 a + b] = f_a r_b): a contact's stress tensor */
 static inline void pydpm_outer_fr(double *__restrict T, double f0, double f1, double f2,
                                   double r0, double r1, double r2)
@@ -120,6 +111,160 @@ static inline void pydpm_psum_flush(double *__restrict row, double *__restrict s
         row[m] += si[m];
         si[m] = 0.0;
     }
+}
+
+/* the fabric sums at 10 .. 16 (n (x) n: xx xy xz yy yz zz, and the contact count; 17 a zero
+   pad) of both particles: n = r / |r| as the CG's record path forms it */
+static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict bj, double r0,
+                                     double r1, double r2)
+{
+    double inv = r0 * r0 + r1 * r1 + r2 * r2;
+    inv = inv > 0.0 ? 1.0 / inv : 0.0;
+#if defined(__SSE2__)
+    const __m128d t0 = _mm_set_pd(r0 * r1 * inv, r0 * r0 * inv);
+    const __m128d t1 = _mm_set_pd(r1 * r1 * inv, r0 * r2 * inv);
+    const __m128d t2 = _mm_set_pd(r2 * r2 * inv, r1 * r2 * inv);
+    const __m128d t3 = _mm_set_pd(0.0, 1.0);
+    _mm_storeu_pd(bi + 10, _mm_add_pd(_mm_loadu_pd(bi + 10), t0));
+    _mm_storeu_pd(bi + 12, _mm_add_pd(_mm_loadu_pd(bi + 12), t1));
+    _mm_storeu_pd(bi + 14, _mm_add_pd(_mm_loadu_pd(bi + 14), t2));
+    _mm_storeu_pd(bi + 16, _mm_add_pd(_mm_loadu_pd(bi + 16), t3));
+    _mm_storeu_pd(bj + 10, _mm_add_pd(_mm_loadu_pd(bj + 10), t0));
+    _mm_storeu_pd(bj + 12, _mm_add_pd(_mm_loadu_pd(bj + 12), t1));
+    _mm_storeu_pd(bj + 14, _mm_add_pd(_mm_loadu_pd(bj + 14), t2));
+    _mm_storeu_pd(bj + 16, _mm_add_pd(_mm_loadu_pd(bj + 16), t3));
+#else
+    const double t[7] = {r0 * r0 * inv, r0 * r1 * inv, r0 * r2 * inv, r1 * r1 * inv,
+                         r1 * r2 * inv, r2 * r2 * inv, 1.0};
+    for (int m = 0; m < 7; m++) {
+        bi[10 + m] += t[m];
+        bj[10 + m] += t[m];
+    }
+#endif
+}
+
+/* The bits of v where m is all ones, zero where m is zero (m = 0 or ~0) */
+static inline double pydpm_masked(double v, uint64_t m)
+{
+    uint64_t b;
+    memcpy(&b, &v, sizeof b);
+    b &= m;
+    memcpy(&v, &b, sizeof v);
+    return v;
+}
+
+/* The engine's pair sums from its light records (engine.pyx Engine._forces; the rows of
+   cg_hook.pxd CG_REC_PSUM), in a lean pass of their own after the pair loop. In the pair loop
+   they cost about 10 % of a step more: that loop is bound by its dependency chains, and the
+   extra live values and stores spill across it. For the candidates k0 <= k < k1, in list
+   order: an active one (pact[k]) with force f = pfl[k] on i and branch r = x_i - x_j +
+   img[k] L (the pair loop's own operations, so the same numbers) updates rows i and j of psum
+   (width 10, or 18 with fabric) with pydpm_psum_pair6_dz's six products (and
+   pydpm_psum_fabric's sums); an active pair with |r_dz| < tol is listed in pdir instead (11
+   doubles: x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero; its fabric sums still
+   in the rows). An inactive candidate adds exact zeros (masked, whatever its stale record
+   holds), since a branch on the active flag would often be mispredicted. Returns nd plus the
+   pairs listed. */
+static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
+    long k0, long k1, const int *__restrict pi, const int *__restrict pj,
+    const unsigned char *__restrict pact, const double *__restrict pfl,
+    const double *__restrict x, const signed char *__restrict img, int anyper, double L0,
+    double L1, double L2, const int dz, const int fab, double tol, double *__restrict psum,
+    double *__restrict pdir, int nd)
+{
+    const int pw = fab ? 18 : 10;
+    for (long k = k0; k < k1; k++) {
+        const long i = pi[k], j = pj[k];
+        const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pfl + 3 * k;
+        double r0 = xi[0] - xj[0], r1 = xi[1] - xj[1], r2 = xi[2] - xj[2];
+        if (anyper) {
+            const signed char *g = img + 3 * k;
+            if (g[0] | g[1] | g[2]) {
+                r0 += g[0] * L0;
+                r1 += g[1] * L1;
+                r2 += g[2] * L2;
+            } else {
+                r0 = r0 + 0.0;
+                r1 = r1 + 0.0;
+                r2 = r2 + 0.0;
+            }
+        }
+        const int act = pact[k] != 0;
+        const uint64_t m = -(uint64_t)act;
+        double *bi = psum + pw * i, *bj = psum + pw * j;
+        const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
+        if (fab) {
+            double inv = r0 * r0 + r1 * r1 + r2 * r2;
+            inv = pydpm_masked(inv > 0.0 ? 1.0 / inv : 0.0, m);
+            const double t[7] = {r0 * r0 * inv, r0 * r1 * inv, r0 * r2 * inv, r1 * r1 * inv,
+                                 r1 * r2 * inv, r2 * r2 * inv, pydpm_masked(1.0, m)};
+            for (int a = 0; a < 7; a++) {
+                bi[10 + a] += t[a];
+                bj[10 + a] += t[a];
+            }
+        }
+        if (__builtin_expect(act & (fabs(rz) < tol), 0)) {
+            double *b = pdir + 11 * nd++;
+            b[0] = xi[dz];
+            b[1] = b[0] - rz;
+            pydpm_outer_fr(b + 2, f[0], f[1], f[2], r0, r1, r2);
+            for (int a = 0; a < 3; a++)
+                b[2 + 3 * a + dz] = 0.0;
+            continue;
+        }
+        const double q = 1.0 / rz;
+        if (dz == 1) {
+            const double u0 = r0 * q, u2 = r2 * q;
+            for (int a = 0; a < 3; a++) {
+                const double ta = pydpm_masked(f[a] * u0, m), tb = pydpm_masked(f[a] * u2, m);
+                bi[3 * a] -= ta;
+                bj[3 * a] += ta;
+                bi[3 * a + 2] -= tb;
+                bj[3 * a + 2] += tb;
+            }
+            continue;
+        }
+        const int o = dz == 2 ? 0 : 1;
+        const double u0 = (dz == 2 ? r0 : r1) * q, u1 = (dz == 2 ? r1 : r2) * q;
+        double *__restrict ri = bi + o, *__restrict rj = bj + o;
+#if defined(__SSE2__)
+        const __m128d M = _mm_castsi128_pd(_mm_set1_epi64x((long long)m));
+        const __m128d U = _mm_set_pd(u1, u0);
+        const __m128d t0 = _mm_and_pd(_mm_mul_pd(_mm_set1_pd(f[0]), U), M);
+        const __m128d t1 = _mm_and_pd(_mm_mul_pd(_mm_set1_pd(f[1]), U), M);
+        const __m128d t2 = _mm_and_pd(_mm_mul_pd(_mm_set1_pd(f[2]), U), M);
+        _mm_storeu_pd(ri, _mm_sub_pd(_mm_loadu_pd(ri), t0));
+        _mm_storeu_pd(ri + 3, _mm_sub_pd(_mm_loadu_pd(ri + 3), t1));
+        _mm_storeu_pd(ri + 6, _mm_sub_pd(_mm_loadu_pd(ri + 6), t2));
+        _mm_storeu_pd(rj, _mm_add_pd(_mm_loadu_pd(rj), t0));
+        _mm_storeu_pd(rj + 3, _mm_add_pd(_mm_loadu_pd(rj + 3), t1));
+        _mm_storeu_pd(rj + 6, _mm_add_pd(_mm_loadu_pd(rj + 6), t2));
+#else
+        for (int a = 0; a < 3; a++) {
+            const double ta = pydpm_masked(f[a] * u0, m), tb = pydpm_masked(f[a] * u1, m);
+            ri[3 * a] -= ta;
+            ri[3 * a + 1] -= tb;
+            rj[3 * a] += ta;
+            rj[3 * a + 1] += tb;
+        }
+#endif
+    }
+    return nd;
+}
+
+/* pydpm_psum_light_dz with the axis and the fabric flag as constants in each copy */
+static int pydpm_psum_light(long k0, long k1, const int *pi, const int *pj,
+                            const unsigned char *pact, const double *pfl, const double *x,
+                            const signed char *img, int anyper, double L0, double L1,
+                            double L2, int dz, int fab, double tol, double *psum,
+                            double *pdir, int nd)
+{
+#define PYDPM_PSL(DZ, FAB) pydpm_psum_light_dz(k0, k1, pi, pj, pact, pfl, x, img, anyper, \
+                                               L0, L1, L2, DZ, FAB, tol, psum, pdir, nd)
+    if (!fab)
+        return dz == 2 ? PYDPM_PSL(2, 0) : (dz == 0 ? PYDPM_PSL(0, 0) : PYDPM_PSL(1, 0));
+    return dz == 2 ? PYDPM_PSL(2, 1) : (dz == 0 ? PYDPM_PSL(0, 1) : PYDPM_PSL(1, 1));
+#undef PYDPM_PSL
 }
 
 #endif

@@ -37,8 +37,8 @@ the engine calls it without the GIL and without returning to Python, and Python 
 sums at the end of the run (``average``, ``times``, the files). The force pass of an evaluated
 step writes light records (active flag and force of each pair; force and contact point of each
 wall contact), only if a requested field needs contacts; with a polynomial function and contact
-stress but no fabric the engine's fast pair loop instead sums ``-+ f (x) r / r_z`` per particle
-while each pair is in registers (``Accumulator.pair_sums``, ``_ext/cg_hook.pxd``), so the
+stress the engine instead sums ``-+ f (x) r / r_z`` per particle in a lean pass over its
+light records after the fast pair loop (``Accumulator.pair_sums``, ``_ext/cg_hook.pxd``), so the
 accumulator has no pair loop (where the fast loop does not run, e.g. other laws or threads, it
 reads records and sums them itself). Only the field groups the ``fields`` names need are
 computed (e.g. ``fields=("density", "velocity", "kinetic_stress")`` records no contacts).
