@@ -114,6 +114,8 @@ cdef struct Ctx:
     double* qgeo
     unsigned char* qact
     double* pfl              # light records (record & CG_REC_LIGHT): force on i (3)
+    int* alist               # CG pair sums (CG_REC_PSUM, fast loop): interacting candidates
+    Py_ssize_t na            # listed in alist
     double* qfl              # light wall records: force on the particle, contact point (6)
     double* psum             # record & CG_REC_PSUM: per-particle pair sums (n, pw), cg_hook.pxd
     int pw                   # their row width: 10, or 18 with the fabric sums
@@ -404,6 +406,7 @@ cdef class Engine:
     cdef int hook_contacts[CG_MAX_HOOKS]
     cdef int hook_sums[CG_MAX_HOOKS]     # 1: the hook reads per-particle pair sums (CG_REC_PSUM)
     cdef double[:, ::1] psum, pdir
+    cdef int[::1] alist
     cdef int psum_dz, psum_ok, psum_dirty, psum_w
     cdef public int psum_nd                 # pairs of the last sums listed for direct scatter
     cdef public long long psum_passes       # force passes that made pair sums (tests)
@@ -517,6 +520,7 @@ cdef class Engine:
         self.psum = np.zeros((0, 10))
         self.psum_w = 10
         self.pdir = np.zeros((0, 11))
+        self.alist = np.zeros(0, np.intc)
         self.psum_ok = 0
         self.psum_nd = 0
         self.psum_dirty = 0
@@ -1989,6 +1993,8 @@ cdef class Engine:
                 if self.pdir.shape[0] < max(self.npairs, 1):
                     # rows are written only for the few pairs nearly perpendicular to the axis
                     self.pdir = np.empty((max(self.npairs, 1) + self.npairs // 4, 11))
+                if self.alist.shape[0] < max(self.npairs, 1):
+                    self.alist = np.empty(max(self.npairs, 1) + self.npairs // 4, np.intc)
                 break
 
     cdef void _kick_drift(self, bint fuse=False) noexcept nogil:
@@ -2201,6 +2207,8 @@ cdef class Engine:
         c.qfl = &self.qfl[0, 0] if record & (CG_REC_LIGHT | CG_REC_PSUM) else NULL
         c.psum = &self.psum[0, 0] if record & CG_REC_PSUM else NULL
         c.pdir = &self.pdir[0, 0] if record & CG_REC_PSUM else NULL
+        c.alist = NULL
+        c.na = 0
         c.psum_dz = self.psum_dz
         c.pw = self.psum_w
         c.psum_tol = self.psum_tol
@@ -2314,10 +2322,13 @@ cdef class Engine:
                     # read records too get them); the pair sums follow in a lean pass of
                     # their own (pairsum.h pydpm_psum_light)
                     c.pfl = &self.pfl[0, 0]
+                    c.alist = &self.alist[0]
+                    c.na = 0
                     nfar = pairs_fast(&c, f, t, 0, P)
-                    c.nd = pydpm_psum_light(0, P, c.pi, c.pj, c.pact, c.pfl, c.x, c.img,
+                    c.nd = pydpm_psum_light(c.na, c.alist, c.pi, c.pj, c.pfl, c.x, c.img,
                                             c.anyper, c.L[0], c.L[1], c.L[2], c.psum_dz,
                                             c.pw == 18, c.psum_tol, c.psum, c.pdir, c.nd)
+                    c.alist = NULL
                     psum_force_column(&c, n, f)
                 else:
                     nfar = pairs_fast(&c, f, t, 0, P)
@@ -2830,11 +2841,10 @@ cdef extern from *:
     /* The per-particle pair sums of the CG hooks (cg_hook.pxd CG_REC_PSUM) */
     #include "pairsum.h"
     """
-    int pydpm_psum_light(long k0, long k1, const int* pi, const int* pj,
-                         const unsigned char* pact, const double* pfl, const double* x,
-                         const signed char* img, int anyper, double L0, double L1, double L2,
-                         int dz, int fab, double tol, double* psum, double* pdir,
-                         int nd) noexcept nogil
+    int pydpm_psum_light(long na, const int* act, const int* pi, const int* pj,
+                         const double* pfl, const double* x, const signed char* img,
+                         int anyper, double L0, double L1, double L2, int dz, int fab,
+                         double tol, double* psum, double* pdir, int nd) noexcept nogil
 
 
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:
@@ -2854,11 +2864,15 @@ cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexce
 
 cdef inline void fast_records(Ctx* c, Py_ssize_t k, double q0, double q1,
                               double q2) noexcept nogil:
-    # the light record of an interacting candidate k (force q on i), cg_hook.pxd
+    # the light record of an interacting candidate k (force q on i), cg_hook.pxd; listed for
+    # the pair sums' pass (alist)
     c.pact[k] = 1
     c.pfl[3 * k] = q0
     c.pfl[3 * k + 1] = q1
     c.pfl[3 * k + 2] = q2
+    if c.alist != NULL:
+        c.alist[c.na] = <int>k
+        c.na += 1
 
 
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:

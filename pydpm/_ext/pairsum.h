@@ -8,8 +8,6 @@
 #define PYDPM_PAIRSUM_H
 
 #include <math.h>
-#include <stdint.h>
-#include <string.h>
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -143,38 +141,25 @@ static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict b
 #endif
 }
 
-/* The bits of v where m is all ones, zero where m is zero (m = 0 or ~0) */
-static inline double pydpm_masked(double v, uint64_t m)
-{
-    uint64_t b;
-    memcpy(&b, &v, sizeof b);
-    b &= m;
-    memcpy(&v, &b, sizeof v);
-    return v;
-}
-
 /* The engine's pair sums from its light records (engine.pyx Engine._forces; the rows of
    cg_hook.pxd CG_REC_PSUM), in a lean pass of their own after the pair loop. In the pair loop
    they cost about 10 % of a step more: that loop is bound by its dependency chains, and the
-   extra live values and stores spill across it. For the candidates k0 <= k < k1, in list
-   order: an active one (pact[k]) with force f = pfl[k] on i and branch r = x_i - x_j +
-   img[k] L (the pair loop's own operations, so the same numbers) updates rows i and j of psum
-   (width 10, or 18 with fabric) with pydpm_psum_pair6_dz's six products (and
-   pydpm_psum_fabric's sums); an active pair with |r_dz| < tol is listed in pdir instead (11
-   doubles: x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero; its fabric sums still
-   in the rows). An inactive candidate adds exact zeros (masked, whatever its stale record
-   holds), since a branch on the active flag would often be mispredicted. Returns nd plus the
-   pairs listed. */
+   extra live values and stores spill across it. For the interacting candidates k = act[a],
+   a < na (the pair loop lists them, in list order): the force f = pfl[k] on i and the branch
+   r = x_i - x_j + img[k] L (the pair loop's own operations, so the same numbers) update rows
+   i and j of psum (width 10, or 18 with fabric) with pydpm_psum_pair6_dz's six products (and
+   pydpm_psum_fabric's sums); a pair with |r_dz| < tol is listed in pdir instead (11 doubles:
+   x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero; its fabric sums still in the
+   rows). Returns nd plus the pairs listed. */
 static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
-    long k0, long k1, const int *__restrict pi, const int *__restrict pj,
-    const unsigned char *__restrict pact, const double *__restrict pfl,
-    const double *__restrict x, const signed char *__restrict img, int anyper, double L0,
-    double L1, double L2, const int dz, const int fab, double tol, double *__restrict psum,
-    double *__restrict pdir, int nd)
+    long na, const int *__restrict act, const int *__restrict pi, const int *__restrict pj,
+    const double *__restrict pfl, const double *__restrict x, const signed char *__restrict img,
+    int anyper, double L0, double L1, double L2, const int dz, const int fab, double tol,
+    double *__restrict psum, double *__restrict pdir, int nd)
 {
     const int pw = fab ? 18 : 10;
-    for (long k = k0; k < k1; k++) {
-        const long i = pi[k], j = pj[k];
+    for (long a = 0; a < na; a++) {
+        const long k = act[a], i = pi[k], j = pj[k];
         const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pfl + 3 * k;
         double r0 = xi[0] - xj[0], r1 = xi[1] - xj[1], r2 = xi[2] - xj[2];
         if (anyper) {
@@ -189,78 +174,30 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
                 r2 = r2 + 0.0;
             }
         }
-        const int act = pact[k] != 0;
-        const uint64_t m = -(uint64_t)act;
         double *bi = psum + pw * i, *bj = psum + pw * j;
-        const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
-        if (fab) {
-            double inv = r0 * r0 + r1 * r1 + r2 * r2;
-            inv = pydpm_masked(inv > 0.0 ? 1.0 / inv : 0.0, m);
-            const double t[7] = {r0 * r0 * inv, r0 * r1 * inv, r0 * r2 * inv, r1 * r1 * inv,
-                                 r1 * r2 * inv, r2 * r2 * inv, pydpm_masked(1.0, m)};
-            for (int a = 0; a < 7; a++) {
-                bi[10 + a] += t[a];
-                bj[10 + a] += t[a];
-            }
-        }
-        if (__builtin_expect(act & (fabs(rz) < tol), 0)) {
+        if (fab)
+            pydpm_psum_fabric(bi, bj, r0, r1, r2);
+        if (__builtin_expect(pydpm_psum_pair6_dz(bi, bj, dz, tol, f[0], f[1], f[2], r0, r1, r2),
+                             0)) {
             double *b = pdir + 11 * nd++;
             b[0] = xi[dz];
-            b[1] = b[0] - rz;
+            b[1] = b[0] - (dz == 0 ? r0 : (dz == 1 ? r1 : r2));
             pydpm_outer_fr(b + 2, f[0], f[1], f[2], r0, r1, r2);
-            for (int a = 0; a < 3; a++)
-                b[2 + 3 * a + dz] = 0.0;
-            continue;
+            for (int m = 0; m < 3; m++)
+                b[2 + 3 * m + dz] = 0.0;
         }
-        const double q = 1.0 / rz;
-        if (dz == 1) {
-            const double u0 = r0 * q, u2 = r2 * q;
-            for (int a = 0; a < 3; a++) {
-                const double ta = pydpm_masked(f[a] * u0, m), tb = pydpm_masked(f[a] * u2, m);
-                bi[3 * a] -= ta;
-                bj[3 * a] += ta;
-                bi[3 * a + 2] -= tb;
-                bj[3 * a + 2] += tb;
-            }
-            continue;
-        }
-        const int o = dz == 2 ? 0 : 1;
-        const double u0 = (dz == 2 ? r0 : r1) * q, u1 = (dz == 2 ? r1 : r2) * q;
-        double *__restrict ri = bi + o, *__restrict rj = bj + o;
-#if defined(__SSE2__)
-        const __m128d M = _mm_castsi128_pd(_mm_set1_epi64x((long long)m));
-        const __m128d U = _mm_set_pd(u1, u0);
-        const __m128d t0 = _mm_and_pd(_mm_mul_pd(_mm_set1_pd(f[0]), U), M);
-        const __m128d t1 = _mm_and_pd(_mm_mul_pd(_mm_set1_pd(f[1]), U), M);
-        const __m128d t2 = _mm_and_pd(_mm_mul_pd(_mm_set1_pd(f[2]), U), M);
-        _mm_storeu_pd(ri, _mm_sub_pd(_mm_loadu_pd(ri), t0));
-        _mm_storeu_pd(ri + 3, _mm_sub_pd(_mm_loadu_pd(ri + 3), t1));
-        _mm_storeu_pd(ri + 6, _mm_sub_pd(_mm_loadu_pd(ri + 6), t2));
-        _mm_storeu_pd(rj, _mm_add_pd(_mm_loadu_pd(rj), t0));
-        _mm_storeu_pd(rj + 3, _mm_add_pd(_mm_loadu_pd(rj + 3), t1));
-        _mm_storeu_pd(rj + 6, _mm_add_pd(_mm_loadu_pd(rj + 6), t2));
-#else
-        for (int a = 0; a < 3; a++) {
-            const double ta = pydpm_masked(f[a] * u0, m), tb = pydpm_masked(f[a] * u1, m);
-            ri[3 * a] -= ta;
-            ri[3 * a + 1] -= tb;
-            rj[3 * a] += ta;
-            rj[3 * a + 1] += tb;
-        }
-#endif
     }
     return nd;
 }
 
 /* pydpm_psum_light_dz with the axis and the fabric flag as constants in each copy */
-static int pydpm_psum_light(long k0, long k1, const int *pi, const int *pj,
-                            const unsigned char *pact, const double *pfl, const double *x,
-                            const signed char *img, int anyper, double L0, double L1,
-                            double L2, int dz, int fab, double tol, double *psum,
-                            double *pdir, int nd)
+static int pydpm_psum_light(long na, const int *act, const int *pi, const int *pj,
+                            const double *pfl, const double *x, const signed char *img,
+                            int anyper, double L0, double L1, double L2, int dz, int fab,
+                            double tol, double *psum, double *pdir, int nd)
 {
-#define PYDPM_PSL(DZ, FAB) pydpm_psum_light_dz(k0, k1, pi, pj, pact, pfl, x, img, anyper, \
-                                               L0, L1, L2, DZ, FAB, tol, psum, pdir, nd)
+#define PYDPM_PSL(DZ, FAB) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0, L1, \
+                                               L2, DZ, FAB, tol, psum, pdir, nd)
     if (!fab)
         return dz == 2 ? PYDPM_PSL(2, 0) : (dz == 0 ? PYDPM_PSL(0, 0) : PYDPM_PSL(1, 0));
     return dz == 2 ? PYDPM_PSL(2, 1) : (dz == 0 ? PYDPM_PSL(0, 1) : PYDPM_PSL(1, 1));
