@@ -5,7 +5,7 @@ With a polynomial function (Lucy, linear) and contact stress, the serial fast pa
 listed for direct scatter), and with fabric fields also n (x) n and the contact count, instead
 of writing pair records. Oracles: the mean of post-processing
 evaluations of every step (cg.CG on sim.contacts()), and the same accumulator reading light
-records (use_pair_sums = False) or running on threads (where the engine falls back to records).
+records (use_pair_sums = False) or running on threads (the same pass after the threaded loop).
 """
 import numpy as np
 import pytest
@@ -134,10 +134,13 @@ def test_light_records_and_threads_give_the_same_average(fields):
 
     a, pa = run(True)
     b, pb = run(False)
-    c, pc = run(True, threads=1)          # threaded mode: the engine writes records instead
-    assert pa == 22 and pb == 2 and pc == 0     # 2: the first run (start and one step)
+    c, pc = run(True, threads=1)          # the threaded fast loop: the same pass after it
+    d, pd = run(True, threads=2)
+    assert pa == pc == pd == 22 and pb == 2     # 2: the first run (start and one step)
     compare(a, b.data, 1e-12)
     compare(a, c.data, 1e-12)
+    for name in c.data:                   # the sums do not depend on the thread count
+        assert np.array_equal(c.data[name], d.data[name]), name
 
 
 def test_which_accumulators_read_pair_sums():

@@ -2258,8 +2258,10 @@ cdef class Engine:
         cdef bint fready
         self._fill_ctx(&c, record, dt_hist, pred)
         if record & CG_REC_PSUM:
-            # pair sums from the serial fast loop only; elsewhere light records (cg_hook.pxd)
-            if nth <= 0 and self.fast_path and fast_ok(&c):
+            # pair sums after the fast loops (serial or threaded); elsewhere light records
+            # (cg_hook.pxd)
+            if self.fast_path and fast_ok(&c, nth > 0) and (nth <= 0 or self.phased or
+                                                          self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1)):
                 # the hook clears the rows it reads (cg_hook.pxd); cleared here only if the
                 # last sums were not handed to it
                 if self.psum_dirty:
@@ -2267,6 +2269,12 @@ cdef class Engine:
                 self.psum_ok = 1
                 self.psum_dirty = 1
                 self.psum_passes += 1
+                # the fast loops write light records and list the interacting candidates
+                # (alist; on threads each chunk from its first candidate's index on), and
+                # the pair sums follow in a lean pass of their own (pairsum.h
+                # pydpm_psum_light)
+                c.pfl = &self.pfl[0, 0]
+                c.alist = &self.alist[0]
             else:
                 c.record = (c.record & ~CG_REC_PSUM) | CG_REC_LIGHT
                 c.pfl = &self.pfl[0, 0]
@@ -2318,17 +2326,9 @@ cdef class Engine:
             if fast:
                 self.fast_passes += 1
                 if c.psum != NULL:
-                    # the pair loop writes light records (for the pair sums: the hooks that
-                    # read records too get them); the pair sums follow in a lean pass of
-                    # their own (pairsum.h pydpm_psum_light)
-                    c.pfl = &self.pfl[0, 0]
-                    c.alist = &self.alist[0]
                     c.na = 0
                     nfar = pairs_fast(&c, f, t, 0, P)
-                    c.nd = pydpm_psum_light(c.na, c.alist, c.pi, c.pj, c.pfl, c.x, c.img,
-                                            c.anyper, c.L[0], c.L[1], c.L[2], c.psum_dz,
-                                            c.pw == 18, c.psum_tol, c.psum, c.pdir, c.nd)
-                    c.alist = NULL
+                    psum_pass(&c, c.alist, c.na)
                     psum_force_column(&c, n, f)
                 else:
                     nfar = pairs_fast(&c, f, t, 0, P)
@@ -2384,6 +2384,7 @@ cdef class Engine:
             self._forces_threaded(&c, f, t, gx, gy, gz, nth, fready)
         if c.psum != NULL:
             self.psum_nd = c.nd
+        c.alist = NULL
         self._take_error(&c)
 
     cdef void _forces_fast_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
@@ -2406,6 +2407,7 @@ cdef class Engine:
         cdef Py_ssize_t u, nt = self.ntouch
         cdef unsigned char bits
         cdef double* pb
+        cdef double* pcol = c.psum + c.psum_dz if c.psum != NULL else NULL
         if not fready:                      # else _kick_drift did it
             for i in prange(n, nogil=True, schedule="dynamic",
                     chunksize=PCHUNK, num_threads=nth):
@@ -2415,8 +2417,18 @@ cdef class Engine:
                 f[3 * i + 2] = m * gz
                 for a in range(3):
                     t[3 * i + a] = 0.0
+        if pcol != NULL:
+            # m g in the pair sums' columns dz (psum_force_column), from F = m g
+            for i in prange(n, nogil=True, schedule="static", num_threads=nth):
+                pcol[c.pw * i] = f[3 * i]
+                pcol[c.pw * i + 3] = f[3 * i + 1]
+                pcol[c.pw * i + 6] = f[3 * i + 2]
         for ch in range(FAST_CHUNKS):
             cc[ch] = c[0]
+            if c.alist != NULL:
+                # each chunk lists its interacting candidates from its first one's index on
+                cc[ch].alist = c.alist + (P * ch) // FAST_CHUNKS
+                cc[ch].na = 0
         if self.phased:
             # the runs, each in chunk order, in parallel; then the separator chunks
             for u in prange(PAIR_RUNS, nogil=True, schedule="dynamic", chunksize=1,
@@ -2468,6 +2480,12 @@ cdef class Engine:
                 c.err_j = cc[ch].err_j
                 c.err_value = cc[ch].err_value
         self.far_fraction = nfar / <double> P if P > 0 else 0.0
+        if c.psum != NULL:
+            # the pair sums, serially in list order (chunk after chunk): the serial pass's
+            # numbers, for every thread count; then the pair forces' column (before the walls)
+            for ch in range(FAST_CHUNKS):
+                psum_pass(c, cc[ch].alist, cc[ch].na)
+            psum_force_column(c, n, f)
         if Q > 0:
             self._walls_fast_threaded(c, f, t, nth)
 
@@ -2845,6 +2863,12 @@ cdef extern from *:
                          const double* pfl, const double* x, const signed char* img,
                          int anyper, double L0, double L1, double L2, int dz, int fab,
                          double tol, double* psum, double* pdir, int nd) noexcept nogil
+
+
+cdef inline void psum_pass(Ctx* c, const int* alist, Py_ssize_t na) noexcept nogil:
+    # the pair sums of the interacting candidates alist[0 .. na - 1] from their light records
+    c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper, c.L[0], c.L[1],
+                            c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum, c.pdir, c.nd)
 
 
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:
