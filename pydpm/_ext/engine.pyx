@@ -2260,8 +2260,7 @@ cdef class Engine:
         if record & CG_REC_PSUM:
             # pair sums after the fast loops (serial or threaded); elsewhere light records
             # (cg_hook.pxd)
-            if self.fast_path and fast_ok(&c, nth > 0) and (nth <= 0 or self.phased or
-                                                          self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1)):
+            if self.fast_path and (fast_ok(&c) if nth <= 0 else self._fast_threaded(&c)):
                 # the hook clears the rows it reads (cg_hook.pxd); cleared here only if the
                 # last sums were not handed to it
                 if self.psum_dirty:
@@ -2528,6 +2527,12 @@ cdef class Engine:
                 c.err_j = cc[ch].err_j
                 c.err_value = cc[ch].err_value
 
+    cdef bint _fast_threaded(self, Ctx* c) noexcept nogil:
+        # the threaded pass runs the fast kernels (_forces_fast_threaded): a fast scene, and
+        # the phased layout or buffers for every chunk but the first
+        return fast_ok(c, True) and (self.phased or
+                                     self.fbuf.shape[0] >= 3 * self.n * (FAST_CHUNKS - 1))
+
     cdef void _forces_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
                                double gz, int nth, bint fready) noexcept nogil:
         cdef int i, k, q, a, e, n = self.n, P = self.npairs, Q = self.nq
@@ -2540,8 +2545,7 @@ cdef class Engine:
         cdef double m, f0, f1, f2, t0, t1, t2
         cdef int kk, role
         cdef double maxr
-        if self.fast_path and fast_ok(c, True) and (
-                self.phased or self.fbuf.shape[0] >= 3 * n * (FAST_CHUNKS - 1)):
+        if self.fast_path and self._fast_threaded(c):
             self.fast_passes += 1
             self._forces_fast_threaded(c, f, t, gx, gy, gz, nth, fready)
             return

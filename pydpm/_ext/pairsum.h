@@ -1,9 +1,9 @@
 /* The +- updates of per-particle contact sums: the engine's pass over its light records
    (engine.pyx Engine._forces, the CG hooks' pair sums: pydpm_psum_light) and the CG
-   accumulator's own pair loop (cg.pyx cg_pair_sums, from light records: pydpm_psum_add). pydpm_psum_add: with a = f / r_z,
-   T = a (x) r (9 values, T[3 i + j] = a_i r_j, and a zero pad), si -= T and bj += T on rows of
-   10 doubles. SSE2
-   (baseline on x86-64) packs two doubles per operation; other targets use plain loops. */
+   accumulator's own pair loop (cg.pyx cg_pair_sums, from light records: pydpm_psum_add).
+   pydpm_psum_add: with a = f / r_z, T = a (x) r (9 values, T[3 i + j] = a_i r_j, and a zero
+   pad), si -= T and bj += T on rows of 10 doubles. SSE2 (baseline on x86-64) packs two
+   doubles per operation; other targets use plain loops. */
 #ifndef PYDPM_PAIRSUM_H
 #define PYDPM_PAIRSUM_H
 
