@@ -67,12 +67,12 @@ the grid points between its ends); selections and cylindrical grids use the gene
 
 Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 1.7-2.9 x 10^4 contacts, Z grid of
 100 points, cutoff one diameter, every step, steady state (the evaluation at the start of a run
-excluded), CPU time on the shared 2-core development machine, three invocations in session 10;
+excluded), CPU time on the shared 2-core development machine, four invocations in session 10;
 a time step 0.85-1.2 ms, the ratios vary by ~+-5 points between invocations): the pair sums and
 the hook call alone +12..22 % (session 9, sums inside the pair loop: +29..31 %); Lucy with
-density, velocity and kinetic stress +11..13 % (under the 20 % aimed at); Lucy with contact
-stress too +31..36 % (not under 20 %; session 9 +47..50 %); Lucy with every field +78..86 %;
-Gaussian +42..46 % (kinetic) and +120..128 % (with contact stress: erf per particle and grid
+density, velocity and kinetic stress +11..14 % (under the 20 % aimed at); Lucy with contact
+stress too +31..37 % (not under 20 %; session 9 +47..50 %); Lucy with every field +78..86 %;
+Gaussian +42..47 % (kinetic) and +120..128 % (with contact stress: erf per particle and grid
 point); the Python-level path with every field +299..320 %.
 """
 from __future__ import annotations
