@@ -289,3 +289,54 @@ def test_pair_sums_along_each_axis_equal_post_processing(axis):
     assert comp.average.meta["averaged"] == post.count >= 10
     compare(comp.average, post.mean(), 1e-12)
     assert np.abs(comp.average.contact_stress).max() > 0
+
+
+def hertz_column(n=120, seed=5, threads=None):
+    """The falling column with Hertz normal forces, Mindlin friction and a reversible adhesion
+    of finite range: laws the fast pair loop does not take (the engine's generic loop runs,
+    and pairs attract out of contact)."""
+    species = pydpm.SpeciesMatrix(normal=laws.HertzianViscoelastic(),
+                                  tangential=laws.MindlinFriction(),
+                                  adhesion=laws.ReversibleAdhesion())
+    species.add("g", density=2000.0)
+    species["g", "g"] = {"elastic_modulus": 5e6, "poisson_ratio": 0.3, "restitution": 0.3,
+                         "mu": 0.4, "adhesion_force_max": 2e-5, "adhesion_range": 5e-5}
+    kw = {} if threads is None else {"threads": threads}
+    sim = pydpm.Simulation(species, domain=((0, 0, 0), (L, L, 0.05)),
+                           periodic=(True, True, False), seed=seed, skin=3e-4, **kw)
+    sim.add_wall(pydpm.InfinitePlane((0, 0, 1), (0, 0, 0), species="g"))
+    ref = column(n=n, seed=seed)
+    sim.particles.add_many(ref.particles.position, ref.particles.radius, species="g")
+    sim.run(time=0.03, progress=False)
+    return sim
+
+
+@pytest.mark.parametrize("fields", ["stress", "all"])
+def test_pair_sums_after_the_generic_pair_loop_equal_post_processing(fields):
+    # other laws: the serial generic loop writes light records, the interacting candidates
+    # are listed after it and the same pass makes the sums
+    a, b = hertz_column(), hertz_column()
+    grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+    t_min = a.time + 0.5 * a.dt
+    kw = {"fields": FIELDS} if fields == "stress" else {}
+    comp = cg.RuntimeCG(grid, cg.Lucy(2e-3), every_steps=1, average="time", t_min=t_min, **kw)
+    post = PostEachStep(comp.cg_for(b), 1, t_min)
+    a.writers[:] = [comp]
+    b.writers[:] = [post]
+    p0, f0 = a.engine.psum_passes, a.engine.fast_passes
+    a.run(steps=12, progress=False)
+    b.run(steps=12, progress=False)
+    assert a.engine.fast_passes == f0                   # the generic loop ran
+    assert a.engine.psum_passes - p0 == comp.count == 13
+    assert post.count == 12
+    compare(comp.average, post.mean(), 1e-12)
+    assert np.abs(comp.average.contact_stress).max() > 0
+    # on threads (no fast kernels for these laws) the engine writes records and the
+    # accumulator sums them itself: the same average
+    c = hertz_column(threads=2)
+    w = cg.RuntimeCG(grid, cg.Lucy(2e-3), every_steps=1, average="time", t_min=t_min, **kw)
+    c.writers[:] = [w]
+    p1 = c.engine.psum_passes
+    c.run(steps=12, progress=False)
+    assert c.engine.psum_passes == p1
+    compare(w.average, post.mean(), 1e-12)

@@ -2258,9 +2258,10 @@ cdef class Engine:
         cdef bint fready
         self._fill_ctx(&c, record, dt_hist, pred)
         if record & CG_REC_PSUM:
-            # pair sums after the fast loops (serial or threaded); elsewhere light records
+            # pair sums after the serial pair loops and the threaded fast one; elsewhere
+            # (threads with other laws, Lees-Edwards: its images shift) light records
             # (cg_hook.pxd)
-            if self.fast_path and (fast_ok(&c) if nth <= 0 else self._fast_threaded(&c)):
+            if (nth <= 0 and not c.le_on) or (self.fast_path and self._fast_threaded(&c)):
                 # the hook clears the rows it reads (cg_hook.pxd); cleared here only if the
                 # last sums were not handed to it
                 if self.psum_dirty:
@@ -2268,10 +2269,10 @@ cdef class Engine:
                 self.psum_ok = 1
                 self.psum_dirty = 1
                 self.psum_passes += 1
-                # the fast loops write light records and list the interacting candidates
-                # (alist; on threads each chunk from its first candidate's index on), and
-                # the pair sums follow in a lean pass of their own (pairsum.h
-                # pydpm_psum_light)
+                # the pair loops write light records, the fast ones also list the
+                # interacting candidates (alist; on threads each chunk from its first
+                # candidate's index on; the generic loop's are listed after it), and the
+                # pair sums follow in a lean pass of their own (pairsum.h pydpm_psum_light)
                 c.pfl = &self.pfl[0, 0]
                 c.alist = &self.alist[0]
             else:
@@ -2366,6 +2367,10 @@ cdef class Engine:
                                 t[3 * i + a] += buf[3 + a]
                                 t[3 * q + a] += buf[6 + a]
             self.far_fraction = nfar / <double> P if P > 0 else 0.0
+            if c.psum != NULL and not fast:
+                c.na = pydpm_list_active(P, c.pact, c.alist)
+                psum_pass(&c, c.alist, c.na)
+                psum_force_column(&c, n, f)
             if fast:
                 if Q > 0:
                     walls_fast(&c, f, t, Q, &self.wforce[0, 0], &self.wtorque[0, 0])
@@ -2863,6 +2868,7 @@ cdef extern from *:
     /* The per-particle pair sums of the CG hooks (cg_hook.pxd CG_REC_PSUM) */
     #include "pairsum.h"
     """
+    long pydpm_list_active(long P, const unsigned char* pact, int* alist) noexcept nogil
     int pydpm_psum_light(long na, const int* act, const int* pi, const int* pj,
                          const double* pfl, const double* x, const signed char* img,
                          int anyper, double L0, double L1, double L2, int dz, int fab,

@@ -190,6 +190,19 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     return nd;
 }
 
+/* The candidates k < P with pact[k] set, in order, into alist; returns their number (without
+   branches: the flags follow no pattern a predictor could learn) */
+static inline long pydpm_list_active(long P, const unsigned char *__restrict pact,
+                                     int *__restrict alist)
+{
+    long na = 0;
+    for (long k = 0; k < P; k++) {
+        alist[na] = (int)k;
+        na += pact[k] != 0;
+    }
+    return na;
+}
+
 /* pydpm_psum_light_dz with the axis and the fabric flag as constants in each copy */
 static int pydpm_psum_light(long na, const int *act, const int *pi, const int *pj,
                             const double *pfl, const double *x, const signed char *img,
