@@ -22,7 +22,9 @@ on a Z grid of 100 points (Lucy and Gaussian of cutoff one diameter) on a 10^4-p
 packing, as ``(time per step with CG) / (time per step without CG) - 1``, measured in one
 invocation (variants interleaved, least CPU time over the rounds): the light contact records and
 hook call alone, density/velocity/kinetic stress, plus contact stress, all fields, and the
-Python-level path for comparison; writes ``docs/charts/cg_runtime.png``.
+Python-level path for comparison; writes ``docs/charts/cg_runtime.png``. With ``--hertz`` the
+same on the scene with Hertz contacts and Mindlin friction (the engine's generic pair loop, a
+step about 2.5 times as long), ``docs/charts/cg_runtime_hertz.png``.
 """
 from __future__ import annotations
 
@@ -171,11 +173,11 @@ LABELS = {"record": "pair sums + hook only (nothing accumulated)",
           "python": "Python path (compiled=False), all fields"}
 
 
-def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True):
+def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True, law="linear"):
     from pydpm.cg import runtime as rt
 
-    r = rt.benchmark(n=n, npoints=npoints, rounds=rounds, steps=steps)
-    print(f"runtime CG: {r['n']} particles, {r['contacts_count']} contacts, "
+    r = rt.benchmark(n=n, npoints=npoints, rounds=rounds, steps=steps, law=law)
+    print(f"runtime CG ({law} law): {r['n']} particles, {r['contacts_count']} contacts, "
           f"{r['wall_contacts_count']} wall contacts, Z grid of {npoints} points, cutoff 2 mm "
           f"(one diameter; Gaussian width 2/3 mm), evaluated every step, time-averaged "
           f"(compiled accumulation in the engine's step loop)")
@@ -206,11 +208,11 @@ def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True):
         for i, v in enumerate(vals):
             ax.text(v + 1, i, f"{v:+.0f} %", va="center", fontsize=8)
         ax.set_xlabel("extra CPU time per step (% of a step without CG)")
-        ax.set_title(f"runtime CG every step: {r['n']} particles, Z grid of {npoints} points "
-                     f"(step {1e3 * r['step']:.1f} ms)", fontsize=9)
+        ax.set_title(f"runtime CG every step: {r['n']} particles ({law} law), Z grid of "
+                     f"{npoints} points (step {1e3 * r['step']:.1f} ms)", fontsize=9)
         fig.tight_layout()
         out = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs",
-                           "charts", "cg_runtime.png")
+                           "charts", "cg_runtime.png" if law == "linear" else f"cg_runtime_{law}.png")
         fig.savefig(out, dpi=110)
         print("wrote", out)
     return r
@@ -218,6 +220,6 @@ def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True):
 
 if __name__ == "__main__":
     if "--runtime" in sys.argv[1:]:
-        runtime()
+        runtime(law="hertz" if "--hertz" in sys.argv[1:] else "linear")
     else:
         main()

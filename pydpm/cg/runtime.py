@@ -793,19 +793,30 @@ class RuntimeCG:
         return f"RuntimeCG({self.grid!r}, {self.function!r}, {trig})"
 
 
-def benchmark_scene(n=10_000, seed=0, settle_steps=100):
+def benchmark_scene(n=10_000, seed=0, settle_steps=100, law="linear"):
     """The benchmark scene: ``n`` beads (r = 1 mm) on a slightly compressed lattice, 20 x 20 per
     layer, on a plane base in a box periodic in x and y, after ``settle_steps`` steps (about 3
-    contacts per particle)."""
+    contacts per particle). ``law``: "linear" (linear spring-dashpot and sliding friction, the
+    engine's fast pair loop) or "hertz" (Hertz and Mindlin friction, E = 10 MPa: its generic
+    loop)."""
     import pydpm
     from pydpm import laws
 
-    species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
-                                  tangential=laws.SlidingFriction())
-    g = species.add("g", density=2500.0)
     r = 1e-3
-    species["g", "g"] = laws.LinearViscoelastic.from_collision(
-        tc=5e-4, e=0.5, mass=g.mass(r)) | {"mu": 0.5}
+    if law == "linear":
+        species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
+                                      tangential=laws.SlidingFriction())
+        g = species.add("g", density=2500.0)
+        species["g", "g"] = laws.LinearViscoelastic.from_collision(
+            tc=5e-4, e=0.5, mass=g.mass(r)) | {"mu": 0.5}
+    elif law == "hertz":
+        species = pydpm.SpeciesMatrix(normal=laws.HertzianViscoelastic(),
+                                      tangential=laws.MindlinFriction())
+        species.add("g", density=2500.0)
+        species["g", "g"] = {"elastic_modulus": 1e7, "poisson_ratio": 0.3, "restitution": 0.5,
+                             "mu": 0.5}
+    else:
+        raise ValueError(f"law must be 'linear' or 'hertz', not {law!r}")
     m = 20
     Lx = m * 2 * r * 0.99
     nz = -(-n // (m * m))
@@ -826,10 +837,10 @@ BENCH_FIELDS = ("density", "velocity", "kinetic_stress", "contact_stress")
 
 
 def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, sim=None,
-              python_path=True):
+              python_path=True, law="linear"):
     """Cost of runtime CG evaluated every step on a Z grid, relative to a time step.
 
-    Scene :func:`benchmark_scene` (or ``sim``); grid ``Grid("Z", domain=sim.domain,
+    Scene :func:`benchmark_scene` with ``law`` (or ``sim``); grid ``Grid("Z", domain=sim.domain,
     n=npoints)``; Lucy of cutoff ``cutoff`` and the Gaussian of the same cutoff (width
     cutoff/3). Every variant is a :class:`RuntimeCG` with ``every_steps=1`` and
     ``average="time"`` (the compiled accumulation in the engine's step loop), fields
@@ -853,7 +864,7 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
     from .functions import Gaussian, Lucy
 
     if sim is None:
-        sim = benchmark_scene(n, seed)
+        sim = benchmark_scene(n, seed, law=law)
     grid = Grid("Z", domain=sim.domain, n=npoints)
     kin = ("density", "velocity", "kinetic_stress")
     variants = {
