@@ -114,8 +114,6 @@ cdef struct Ctx:
     double* qgeo
     unsigned char* qact
     double* pfl              # light records (record & CG_REC_LIGHT): force on i (3)
-    int* alist               # CG pair sums (CG_REC_PSUM, fast loop): interacting candidates
-    Py_ssize_t na            # listed in alist
     double* qfl              # light wall records: force on the particle, contact point (6)
     double* psum             # record & CG_REC_PSUM: per-particle pair sums (n, pw), cg_hook.pxd
     int pw                   # their row width: 10, or 18 with the fabric sums
@@ -2207,8 +2205,6 @@ cdef class Engine:
         c.qfl = &self.qfl[0, 0] if record & (CG_REC_LIGHT | CG_REC_PSUM) else NULL
         c.psum = &self.psum[0, 0] if record & CG_REC_PSUM else NULL
         c.pdir = &self.pdir[0, 0] if record & CG_REC_PSUM else NULL
-        c.alist = NULL
-        c.na = 0
         c.psum_dz = self.psum_dz
         c.pw = self.psum_w
         c.psum_tol = self.psum_tol
@@ -2269,12 +2265,9 @@ cdef class Engine:
                 self.psum_ok = 1
                 self.psum_dirty = 1
                 self.psum_passes += 1
-                # the pair loops write light records, the fast ones also list the
-                # interacting candidates (alist; on threads each chunk from its first
-                # candidate's index on; the generic loop's are listed after it), and the
-                # pair sums follow in a lean pass of their own (pairsum.h pydpm_psum_light)
+                # the pair loops write light records; the pair sums follow in a lean pass
+                # of their own over the interacting candidates (_psum_pass)
                 c.pfl = &self.pfl[0, 0]
-                c.alist = &self.alist[0]
             else:
                 c.record = (c.record & ~CG_REC_PSUM) | CG_REC_LIGHT
                 c.pfl = &self.pfl[0, 0]
@@ -2325,13 +2318,7 @@ cdef class Engine:
             fast = self.fast_path and fast_ok(&c)
             if fast:
                 self.fast_passes += 1
-                if c.psum != NULL:
-                    c.na = 0
-                    nfar = pairs_fast(&c, f, t, 0, P)
-                    psum_pass(&c, c.alist, c.na)
-                    psum_force_column(&c, n, f)
-                else:
-                    nfar = pairs_fast(&c, f, t, 0, P)
+                nfar = pairs_fast(&c, f, t, 0, P)
             elif early:
                 for k in range(P):
                     i = cpi[k]
@@ -2367,10 +2354,8 @@ cdef class Engine:
                                 t[3 * i + a] += buf[3 + a]
                                 t[3 * q + a] += buf[6 + a]
             self.far_fraction = nfar / <double> P if P > 0 else 0.0
-            if c.psum != NULL and not fast:
-                c.na = pydpm_list_active(P, c.pact, c.alist)
-                psum_pass(&c, c.alist, c.na)
-                psum_force_column(&c, n, f)
+            if c.psum != NULL:
+                self._psum_pass(&c, f)
             if fast:
                 if Q > 0:
                     walls_fast(&c, f, t, Q, &self.wforce[0, 0], &self.wtorque[0, 0])
@@ -2388,7 +2373,6 @@ cdef class Engine:
             self._forces_threaded(&c, f, t, gx, gy, gz, nth, fready)
         if c.psum != NULL:
             self.psum_nd = c.nd
-        c.alist = NULL
         self._take_error(&c)
 
     cdef void _forces_fast_threaded(self, Ctx* c, double* f, double* t, double gx, double gy,
@@ -2429,10 +2413,6 @@ cdef class Engine:
                 pcol[c.pw * i + 6] = f[3 * i + 2]
         for ch in range(FAST_CHUNKS):
             cc[ch] = c[0]
-            if c.alist != NULL:
-                # each chunk lists its interacting candidates from its first one's index on
-                cc[ch].alist = c.alist + (P * ch) // FAST_CHUNKS
-                cc[ch].na = 0
         if self.phased:
             # the runs, each in chunk order, in parallel; then the separator chunks
             for u in prange(PAIR_RUNS, nogil=True, schedule="dynamic", chunksize=1,
@@ -2485,11 +2465,8 @@ cdef class Engine:
                 c.err_value = cc[ch].err_value
         self.far_fraction = nfar / <double> P if P > 0 else 0.0
         if c.psum != NULL:
-            # the pair sums, serially in list order (chunk after chunk): the serial pass's
-            # numbers, for every thread count; then the pair forces' column (before the walls)
-            for ch in range(FAST_CHUNKS):
-                psum_pass(c, cc[ch].alist, cc[ch].na)
-            psum_force_column(c, n, f)
+            # serially, in list order: the serial pass's numbers for every thread count
+            self._psum_pass(c, f)
         if Q > 0:
             self._walls_fast_threaded(c, f, t, nth)
 
@@ -2531,6 +2508,17 @@ cdef class Engine:
                 c.err_i = cc[ch].err_i
                 c.err_j = cc[ch].err_j
                 c.err_value = cc[ch].err_value
+
+    cdef void _psum_pass(self, Ctx* c, const double* f) noexcept nogil:
+        # the CG pair sums after a pair loop (before the walls): the interacting candidates
+        # listed from the light records' flags (branch-free, pairsum.h pydpm_list_active), the
+        # lean pass over them (pydpm_psum_light), then the pair forces' columns
+        cdef int* alist = &self.alist[0]
+        cdef long na = pydpm_list_active(self.npairs, c.pact, alist)
+        c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper, c.L[0],
+                                c.L[1], c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum,
+                                c.pdir, c.nd)
+        psum_force_column(c, self.n, f)
 
     cdef bint _fast_threaded(self, Ctx* c) noexcept nogil:
         # the threaded pass runs the fast kernels (_forces_fast_threaded): a fast scene, and
@@ -2875,12 +2863,6 @@ cdef extern from *:
                          double tol, double* psum, double* pdir, int nd) noexcept nogil
 
 
-cdef inline void psum_pass(Ctx* c, const int* alist, Py_ssize_t na) noexcept nogil:
-    # the pair sums of the interacting candidates alist[0 .. na - 1] from their light records
-    c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper, c.L[0], c.L[1],
-                            c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum, c.pdir, c.nd)
-
-
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:
     # after the fast pair loop: the pair sums' columns T[3 a + dz] of every particle are
     # -(the pair force on it)_a, the sum of -+ f_a over its pairs (f (x) r / r_dz has f in
@@ -2898,15 +2880,11 @@ cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexce
 
 cdef inline void fast_records(Ctx* c, Py_ssize_t k, double q0, double q1,
                               double q2) noexcept nogil:
-    # the light record of an interacting candidate k (force q on i), cg_hook.pxd; listed for
-    # the pair sums' pass (alist)
+    # the light record of an interacting candidate k (force q on i), cg_hook.pxd
     c.pact[k] = 1
     c.pfl[3 * k] = q0
     c.pfl[3 * k + 1] = q1
     c.pfl[3 * k + 2] = q2
-    if c.alist != NULL:
-        c.alist[c.na] = <int>k
-        c.na += 1
 
 
 cdef inline bint fast_ok(Ctx* c, bint threaded=False) noexcept nogil:

@@ -145,7 +145,7 @@ static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict b
    cg_hook.pxd CG_REC_PSUM), in a lean pass of their own after the pair loop. In the pair loop
    they cost about 10 % of a step more: that loop is bound by its dependency chains, and the
    extra live values and stores spill across it. For the interacting candidates k = act[a],
-   a < na (the pair loop lists them, in list order): the force f = pfl[k] on i and the branch
+   a < na (pydpm_list_active lists them from the flags, in list order): the force f = pfl[k] on i and the branch
    r = x_i - x_j + img[k] L (the pair loop's own operations, so the same numbers) update rows
    i and j of psum (width 10, or 18 with fabric) with pydpm_psum_pair6_dz's six products (and
    pydpm_psum_fabric's sums); a pair with |r_dz| < tol is listed in pdir instead (11 doubles:
