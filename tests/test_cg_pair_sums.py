@@ -331,12 +331,19 @@ def test_pair_sums_after_the_generic_pair_loop_equal_post_processing(fields):
     assert post.count == 12
     compare(comp.average, post.mean(), 1e-12)
     assert np.abs(comp.average.contact_stress).max() > 0
-    # on threads (no fast kernels for these laws) the engine writes records and the
-    # accumulator sums them itself: the same average
-    c = hertz_column(threads=2)
-    w = cg.RuntimeCG(grid, cg.Lucy(2e-3), every_steps=1, average="time", t_min=t_min, **kw)
-    c.writers[:] = [w]
-    p1 = c.engine.psum_passes
-    c.run(steps=12, progress=False)
-    assert c.engine.psum_passes == p1
-    compare(w.average, post.mean(), 1e-12)
+    # on threads (the threaded generic loop: no fast kernels for these laws) the same pass
+    # runs after it, serially in list order: the same average, bit for bit on 1 and 2 threads
+    avg = {}
+    for th in (1, 2):
+        c = hertz_column(threads=th)
+        w = cg.RuntimeCG(grid, cg.Lucy(2e-3), every_steps=1, average="time", t_min=t_min,
+                         **kw)
+        c.writers[:] = [w]
+        p1, f1 = c.engine.psum_passes, c.engine.fast_passes
+        c.run(steps=12, progress=False)
+        assert c.engine.fast_passes == f1
+        assert c.engine.psum_passes - p1 == w.count == 13
+        compare(w.average, post.mean(), 1e-12)
+        avg[th] = w.average
+    for name in avg[1].data:
+        assert np.array_equal(avg[1].data[name], avg[2].data[name]), name

@@ -10,8 +10,8 @@ candidate pair its active flag and the force on ``i`` (3 doubles), for every wal
 active flag, the force on the particle and the contact point (6 doubles).
 
 A hook that coarse-grains contact stress on a 1D grid of axis ``dz`` can ask for per-particle
-pair sums instead of pair records (``record & CG_REC_PSUM``; after the serial pair loops and
-the threaded fast one, from their light records: pairsum.h ``pydpm_psum_light``): for every
+pair sums instead of pair records (``record & CG_REC_PSUM``; after every pair loop, serial or threaded, fast or generic, from
+its light records: pairsum.h ``pydpm_psum_light``): for every
 interacting pair (i, j) with force f on i and branch vector
 r = x_i - x_j, T = f (x) r / r_dz (9 doubles, T[3a + b] = f_a r_b / r_dz) is subtracted from
 row i and added to row j of ``psum`` (n, 10: 9 values and a zero pad; or n, 18 if the hook asks
@@ -22,9 +22,9 @@ pair loop, so they cover every pair); the other six columns are summed per pair,
 except for pairs with |r_dz| < ``tol`` (the division would cost precision): these are listed in
 ``pdir`` (nd, 11) as x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero. Wall candidates
 get light records as above. The hook must leave rows 0 .. n - 1 of ``psum`` zero when it returns
-(it clears them as it reads them); the engine keeps them zero between passes. Elsewhere
-(threads with laws the fast loop does not take, Lees-Edwards), the engine writes light records
-instead and the view's ``psum`` is NULL.
+(it clears them as it reads them); the engine keeps them zero between passes. Under
+Lees-Edwards (its images shift) the engine writes light records instead and the view's
+``psum`` is NULL.
 """
 
 cdef enum:

@@ -2254,10 +2254,9 @@ cdef class Engine:
         cdef bint fready
         self._fill_ctx(&c, record, dt_hist, pred)
         if record & CG_REC_PSUM:
-            # pair sums after the serial pair loops and the threaded fast one; elsewhere
-            # (threads with other laws, Lees-Edwards: its images shift) light records
-            # (cg_hook.pxd)
-            if (nth <= 0 and not c.le_on) or (self.fast_path and self._fast_threaded(&c)):
+            # pair sums after every pair loop (serial or threaded, fast or generic); under
+            # Lees-Edwards (its images shift) light records (cg_hook.pxd)
+            if not c.le_on:
                 # the hook clears the rows it reads (cg_hook.pxd); cleared here only if the
                 # last sums were not handed to it
                 if self.psum_dirty:
@@ -2512,13 +2511,16 @@ cdef class Engine:
     cdef void _psum_pass(self, Ctx* c, const double* f) noexcept nogil:
         # the CG pair sums after a pair loop (before the walls): the interacting candidates
         # listed from the light records' flags (branch-free, pairsum.h pydpm_list_active), the
-        # lean pass over them (pydpm_psum_light), then the pair forces' columns
+        # lean pass over them (pydpm_psum_light), then (f != NULL: f holds m g + the pair
+        # forces) the pair forces' columns; the threaded generic loop fills those in its
+        # gather (f NULL)
         cdef int* alist = &self.alist[0]
         cdef long na = pydpm_list_active(self.npairs, c.pact, alist)
         c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper, c.L[0],
                                 c.L[1], c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum,
                                 c.pdir, c.nd)
-        psum_force_column(c, self.n, f)
+        if f != NULL:
+            psum_force_column(c, self.n, f)
 
     cdef bint _fast_threaded(self, Ctx* c) noexcept nogil:
         # the threaded pass runs the fast kernels (_forces_fast_threaded): a fast scene, and
@@ -2538,6 +2540,9 @@ cdef class Engine:
         cdef double m, f0, f1, f2, t0, t1, t2
         cdef int kk, role
         cdef double maxr
+        # the pair sums' columns dz (psum_force_column), filled in the gather
+        cdef double* pcs = c.psum + c.psum_dz if c.psum != NULL else NULL
+        cdef int pw = c.pw
         if self.fast_path and self._fast_threaded(c):
             self.fast_passes += 1
             self._forces_fast_threaded(c, f, t, gx, gy, gz, nth, fready)
@@ -2604,6 +2609,11 @@ cdef class Engine:
                     t0 = t0 + pf[9 * kk + 6]
                     t1 = t1 + pf[9 * kk + 7]
                     t2 = t2 + pf[9 * kk + 8]
+            if pcs != NULL:
+                # minus the pair force, as psum_force_column forms it (m g - (m g + pairs))
+                pcs[pw * i] = m * gx - f0
+                pcs[pw * i + 3] = m * gy - f1
+                pcs[pw * i + 6] = m * gz - f2
             for e in range(ws[i], ws[i + 1]):
                 kk = wq[e]
                 f0 = f0 + qf[9 * kk]
@@ -2618,6 +2628,9 @@ cdef class Engine:
             t[3 * i] = t0
             t[3 * i + 1] = t1
             t[3 * i + 2] = t2
+        if c.psum != NULL:
+            # serially, in list order (the serial pass's order for every thread count)
+            self._psum_pass(c, NULL)
 
     # ---- CG export (cgrun helper)
     def cg_records(self):

@@ -39,8 +39,8 @@ step writes light records (active flag and force of each pair; force and contact
 wall contact), only if a requested field needs contacts; with a polynomial function and contact
 stress the engine instead sums ``-+ f (x) r / r_z`` per particle in a lean pass over its
 light records after the pair loop (``Accumulator.pair_sums``, ``_ext/cg_hook.pxd``), so the
-accumulator has no pair loop (on threads with laws the fast loop does not take, and with
-Lees-Edwards, it reads records and sums them itself). Only the field groups the ``fields`` names need are
+accumulator has no pair loop (under Lees-Edwards it reads records and sums them
+itself). Only the field groups the ``fields`` names need are
 computed (e.g. ``fields=("density", "velocity", "kinetic_stress")`` records no contacts).
 Polynomial functions (Lucy, linear, Heaviside) accumulate per *bucket* of particles (same first
 grid point at or above, same first point within reach below and above) the moments
