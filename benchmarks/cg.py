@@ -20,7 +20,8 @@ Runtime mode, ``python benchmarks/cg.py --runtime``: the cost of a :class:`pydpm
 (``average="time"``, evaluated every step: the compiled accumulation in the engine's step loop)
 on a Z grid of 100 points (Lucy and Gaussian of cutoff one diameter) on a 10^4-particle settled
 packing, as ``(time per step with CG) / (time per step without CG) - 1``, measured in one
-invocation (variants interleaved, least CPU time over the rounds): the light contact records and
+invocation (variants interleaved, each between two blocks without CG; the median over the
+rounds of its CPU time over theirs): the light contact records and
 hook call alone, density/velocity/kinetic stress, plus contact stress, all fields, and the
 Python-level path for comparison; writes ``docs/charts/cg_runtime.png``. With ``--hertz`` the
 same on the scene with Hertz contacts and Mindlin friction (the engine's generic pair loop, a
@@ -181,13 +182,17 @@ def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True, law="linear")
           f"{r['wall_contacts_count']} wall contacts, Z grid of {npoints} points, cutoff 2 mm "
           f"(one diameter; Gaussian width 2/3 mm), evaluated every step, time-averaged "
           f"(compiled accumulation in the engine's step loop)")
-    print(f"  time step without CG {1e3 * r['step']:8.3f} ms")
+    print(f"  time step without CG {1e3 * r['step']:8.3f} ms   (ms: the least over {rounds} rounds; "
+          f"%: the median over the rounds of each block against the blocks without CG on either "
+          f"side, [quartiles])")
     for k, label in LABELS.items():
         if k not in r:
             continue
         acc = (f"   accumulate {1e3 * r['acc_' + k]:6.3f} ms "
                f"({100 * r['acc_' + k] / r['step']:5.1f} % of a step)") if "acc_" + k in r else ""
-        print(f"  {label:44s} {1e3 * r[k]:8.3f} ms  ({100 * r['fraction_' + k]:+6.1f} %){acc}")
+        q0, q1 = r["quartiles_" + k]
+        print(f"  {label:44s} {1e3 * r[k]:8.3f} ms  ({100 * r['fraction_' + k]:+6.1f} % "
+              f"[{100 * q0:+.0f}, {100 * q1:+.0f}]){acc}")
     print(f"target: < +20 %; Lucy (density, velocity, kinetic + contact stress): "
           f"{100 * r['fraction_lucy']:+.1f} %, Gaussian: {100 * r['fraction_gauss']:+.1f} %")
     if chart:

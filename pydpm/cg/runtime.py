@@ -847,15 +847,19 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
     ``BENCH_FIELDS`` (density, velocity, kinetic and contact stress) unless said otherwise.
     The variants are run ``rounds`` times, interleaved, each for one untimed step (the
     evaluation at the start of its run) and then ``steps`` timed steps; CPU time per step
-    (``time.process_time``), the least over the rounds (robust on a shared machine).
+    (``time.process_time``). Every variant's block sits between two blocks without CG, and its
+    cost is the median over the rounds of its time over the mean of those two (robust on a
+    shared machine whose speed drifts: both sides of a ratio are measured within seconds, on
+    the same state of the scene).
 
-    Returns a dict of seconds per step: ``step`` (no CG), ``record`` (light contact records
+    Returns a dict of seconds per step (the least over the rounds): ``step`` (no CG), ``record`` (light contact records
     and the hook call every step, nothing accumulated: an empty time window), ``lucy``,
     ``lucy_kinetic`` (density, velocity, kinetic stress: no contacts recorded), ``lucy_all``
     (every field: also boundary stress and traction, fabric, coordination, volume fraction),
     ``gauss``, ``gauss_kinetic``, and with ``python_path`` ``python`` (the Python-level
-    evaluation every step: ``compiled=False``, all fields, one-step blocks); ``fraction_X =
-    X / step - 1`` for each (the target is < 0.2), ``acc_X`` the CPU time of one compiled
+    evaluation every step: ``compiled=False``, all fields, one-step blocks); ``fraction_X`` the
+    median over the rounds of X / (its neighbouring steps without CG) - 1 for each (the target
+    is < 0.2) and ``quartiles_X`` the 25 and 75 % points of the same, ``acc_X`` the CPU time of one compiled
     accumulation (s), ``n`` and ``contacts_count``. Run it with ``python benchmarks/cg.py
     --runtime``.
     """
@@ -880,25 +884,43 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
     if python_path:
         variants["python"] = RuntimeCG(grid, Lucy(cutoff), compiled=False, average="time")
     res = {k: math.inf for k in variants}
+    ratios = {k: [] for k in variants if variants[k] is not None}
+
+    def block(w):
+        if w is not None:
+            sim.writers.append(w)
+        # one untimed step first: a writer put back after the other variants' steps
+        # evaluates the current state at the start of its run (a force pass of its own),
+        # which a run of many steps pays once; the timed steps are the steady state
+        sim.run(steps=1, progress=False)
+        t0 = _t.process_time()
+        sim.run(steps=steps, progress=False)
+        dt = (_t.process_time() - t0) / steps
+        if w is not None:
+            sim.writers.remove(w)
+        return dt
+
     sim.run(steps=2, progress=False)
-    for _ in range(rounds):
-        for name, w in variants.items():
-            if w is not None:
-                sim.writers.append(w)
-            # one untimed step first: a writer put back after the other variants' steps
-            # evaluates the current state at the start of its run (a force pass of its own),
-            # which a run of many steps pays once; the timed steps are the steady state
-            sim.run(steps=1, progress=False)
-            t0 = _t.process_time()
-            sim.run(steps=steps, progress=False)
-            res[name] = min(res[name], (_t.process_time() - t0) / steps)
-            if w is not None:
-                sim.writers.remove(w)
-    base = res["step"]
-    for name, w in variants.items():
-        if w is None:
-            continue
-        res["fraction_" + name] = res[name] / base - 1.0
+    names = [k for k in variants if variants[k] is not None]
+    for r in range(rounds):
+        # a block without CG before and after every variant's block (order reversed every
+        # other round): the variant against the mean of its two neighbours, so that the
+        # machine's speed (which drifts by up to 2-3x within minutes on a shared host) and
+        # the scene's state are the same for both sides of each ratio
+        before = block(None)
+        res["step"] = min(res["step"], before)
+        for name in (names if r % 2 == 0 else names[::-1]):
+            dt = block(variants[name])
+            after = block(None)
+            res[name] = min(res[name], dt)
+            res["step"] = min(res["step"], after)
+            ratios[name].append(dt / (0.5 * (before + after)))
+            before = after
+    for name in names:
+        w = variants[name]
+        res["fraction_" + name] = float(np.median(ratios[name])) - 1.0
+        res["quartiles_" + name] = tuple(float(q) - 1.0 for q in
+                                         np.percentile(ratios[name], (25, 75)))
         if w.compiled is not None and w.count:
             res["acc_" + name] = w.compiled.seconds / w.count
     res["n"] = sim.particles.n
