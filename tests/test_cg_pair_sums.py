@@ -247,6 +247,37 @@ def test_bucket_sorted_and_per_particle_forms_of_the_particle_kernel_agree(field
     assert np.abs(out[True].kinetic_stress).max() > 0
 
 
+@pytest.mark.parametrize("fields", [FIELDS, ("density", "velocity", "kinetic_stress"), None])
+def test_threaded_halves_of_the_particle_kernel_give_the_same_average(fields):
+    # on a threaded engine the polynomial particle kernel runs on two fixed halves of the
+    # particles in parallel, each into a moment set of its own: the same average as the
+    # serial kernel to round-off, and bit for bit the same on 1 and 2 threads
+    from pydpm._ext import cg as _cg
+    kw = {} if fields is None else {"fields": fields}
+    had = _cg.set_chunk_min(2)              # the test scene has 120 particles
+    out = {}
+    try:
+        for th in (0, 1, 2):
+            sim = falling()
+            if th:
+                sim.engine.set_threads(th)
+            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", **kw)
+            sim.writers[:] = [w]
+            sim.run(steps=8, progress=False)
+            assert w.count == 9
+            assert w.compiled.halves == (9 if th else 0)
+            out[th] = w.average
+    finally:
+        _cg.set_chunk_min(had)
+    ref = out[0].data
+    for name in ref:
+        scale = max(np.abs(ref[name]).max(), 1e-300)
+        assert np.abs(out[1].data[name] - ref[name]).max() <= 1e-12 * scale, name
+        assert np.array_equal(out[1].data[name], out[2].data[name]), name
+    assert np.abs(out[2].density).max() > 0
+
+
 def closed_box(n=150, seed=7):
     """n beads dropped into a closed box (no periodic axis) under gravity tilted towards the
     x = 0 and y = 0 walls: contacts at every orientation, resolvable along any axis."""

@@ -1284,6 +1284,7 @@ import numpy as np
 
 from pydpm._ext.cg_hook cimport CGView
 from libc.stdlib cimport malloc, calloc, realloc, free
+from cython.parallel cimport prange
 from posix.time cimport clock_gettime, timespec, CLOCK_THREAD_CPUTIME_ID
 
 cdef extern from *:
@@ -2026,6 +2027,7 @@ cdef extern from * nogil:
                           int zero_b, double* M, int mw, int ks, int kb, int bs, int fab,
                           unsigned char* used, int* skey, int* sord, double* stt, int* scnt)
     int cg_set_wide(int on)
+    int cg_use_wide()
     int cg_set_sorted(int on)
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
@@ -2098,6 +2100,14 @@ cdef struct AccState:
     int* sord          # (ncap) order,
     double* stt        # (ncap) z - z_bucket
     int* scnt          # ((G + 1) A1 A1 + 1) and counters
+    # threaded engines (CGView.threads >= 1, at least cg_chunk_min particles): the particle
+    # kernel runs on two fixed halves of the particles in parallel, the second into a moment
+    # set of its own (allocated on first use; the sums add both), so the result does not
+    # depend on the thread count
+    double* M2
+    unsigned char* used2
+    int* scnt2
+    long long halves   # evaluations whose particle kernel ran on the two halves
 
 
 cdef inline double horner5(const double* p, double t) noexcept nogil:
@@ -2106,6 +2116,39 @@ cdef inline double horner5(const double* p, double t) noexcept nogil:
 
 cdef inline double horner6(const double* p, double t) noexcept nogil:
     return t * (p[1] + t * (p[2] + t * (p[3] + t * (p[4] + t * p[5]))))
+
+
+cdef int cg_chunk_min = 1024     # particles from which threaded engines split the kernel
+
+
+cdef int poly_chunk(AccState* s, const CGView* vw, int k0, int k1, int second, double* Bp,
+                    int bst, int bof, int zb, int fb) noexcept nogil:
+    # cg_poly_particles on the particles k0 <= k < k1, into the first moment set or the second
+    return cg_poly_particles(k1 - k0, vw.x + 3 * k0, vw.v + 3 * k0, vw.r + k0, s.mass + k0,
+                             s.dz, s.gmin, s.gh, s.ih, s.G, s.c, s.A1, s.nk,
+                             Bp + <Py_ssize_t>bst * k0 if Bp != NULL else NULL, bst, bof, zb,
+                             s.M2 if second else s.M, s.mw, s.ks, s.kb, s.bs, fb,
+                             s.used2 if second else s.used, s.skey + k0, s.sord + k0,
+                             s.stt + k0, s.scnt2 if second else s.scnt)
+
+
+cdef bint second_set(AccState* s) noexcept nogil:
+    # the second moment set (threaded engines), allocated on first use
+    cdef Py_ssize_t nbk = (s.G + 1) * s.A1 * s.A1
+    if s.M2 != NULL:
+        return True
+    s.M2 = <double*>calloc(nbk * s.mw, sizeof(double))
+    s.used2 = <unsigned char*>calloc(nbk, 1)
+    s.scnt2 = <int*>calloc(nbk + 1, sizeof(int))
+    if s.M2 == NULL or s.used2 == NULL or s.scnt2 == NULL:
+        free(s.M2)
+        free(s.used2)
+        free(s.scnt2)
+        s.M2 = NULL
+        s.used2 = NULL
+        s.scnt2 = NULL
+        return False
+    return True
 
 
 cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
@@ -2160,6 +2203,9 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     cdef double* mrow
     cdef Py_ssize_t cur = -1
     cdef int bstride = NA, boff = A_B
+    cdef double* Bp
+    cdef int bst, bof, zbf, fb, h, ch
+    cdef int rc[2]
     cdef double* bi
     cdef double* bj
     cdef double a0, a1, a2
@@ -2364,17 +2410,23 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     if poly and ft != HEAVISIDE and (sums or not fab):
         # the common case in C (cg_poly_particles, with an AVX2 + FMA version)
         if psi and sums:
-            k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  <double*>vw.psum, vw.pw, 0, 1, s.M, mw, s.ks, s.kb, s.bs,
-                                  1 if fab else 0, s.used, s.skey, s.sord, s.stt, s.scnt)
+            Bp, bst, bof, zbf, fb = <double*>vw.psum, vw.pw, 0, 1, (1 if fab else 0)
         elif psi:
-            k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  acc, bstride, boff, 1, s.M, mw, s.ks, s.kb, s.bs, 0,
-                                  s.used, s.skey, s.sord, s.stt, s.scnt)
+            Bp, bst, bof, zbf, fb = acc, bstride, boff, 1, 0
         else:
-            k = cg_poly_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, A1, nk,
-                                  NULL, 0, 0, 0, s.M, mw, s.ks, s.kb, s.bs, 0, s.used,
-                                  s.skey, s.sord, s.stt, s.scnt)
+            Bp, bst, bof, zbf, fb = NULL, 0, 0, 0, 0
+        if vw.threads >= 1 and n >= cg_chunk_min and second_set(s):
+            # two fixed halves in parallel (the same sums on any number of threads)
+            cg_use_wide()                   # its one-time machine test, before the threads
+            h = n // 2
+            for ch in prange(2, num_threads=2 if vw.threads >= 2 else 1, schedule="static",
+                             chunksize=1):
+                rc[ch] = poly_chunk(s, vw, 0 if ch == 0 else h, h if ch == 0 else n, ch, Bp,
+                                    bst, bof, zbf, fb)
+            k = rc[0] if rc[0] else rc[1]
+            s.halves += 1
+        else:
+            k = poly_chunk(s, vw, 0, n, 0, Bp, bst, bof, zbf, fb)
         if k:
             s.error = k
             return 0
@@ -2557,7 +2609,7 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
     above the saturated Phi = 2 half."""
     cdef int G = s.G, A1 = s.A1, nk = s.nk, kb = s.kb, mw = s.mw, g, a, b, lo, hi, m, j
     cdef int ks = s.ks, bs = s.bs
-    cdef int key, nbk = (G + 1) * A1 * A1, gs
+    cdef int key, nbk = (G + 1) * A1 * A1, gs, kk
     cdef bint cst = (s.groups & GR_CONTACT) != 0
     cdef double D, zs, acc_, half = s.half, norm = s.norm
     cdef double ep[6]
@@ -2571,15 +2623,22 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
             return
         for j in range((G + 1) * 9):
             sat[j] = 0.0
-    for key in range(nbk):
-        if not s.used[key]:
-            continue
+    for kk in range(2 * nbk):
+        key = kk % nbk
+        if kk < nbk:
+            if not s.used[key]:
+                continue
+            mrow = s.M + <Py_ssize_t>key * mw
+        else:
+            # the second moment set (threaded engines)
+            if s.used2 == NULL or not s.used2[key]:
+                continue
+            mrow = s.M2 + <Py_ssize_t>key * mw
         b = key % A1
         a = (key // A1) % A1
         gs = key // (A1 * A1)
         lo = gs - a
         hi = gs + b
-        mrow = s.M + <Py_ssize_t>key * mw
         zs = s.gmin + gs * s.gh
         for g in range(lo, hi):
             D = (s.gmin + g * s.gh) - zs
@@ -2628,6 +2687,17 @@ def set_sorted(bint on):
     return bool(cg_set_sorted(1 if on else 0))
 
 
+def set_chunk_min(int n):
+    """The particle count from which threaded engines run the polynomial particle kernel on
+    two halves in parallel (default 1024; tests lower it). Returns the previous value."""
+    global cg_chunk_min
+    cdef int had = cg_chunk_min
+    if n < 2:
+        raise ValueError(f"n must be >= 2, got {n}")
+    cg_chunk_min = n
+    return had
+
+
 def set_wide(bint on):
     """Use the AVX-512 form of the interleaved particle kernel where the machine has AVX-512
     (the default), or the AVX2/SSE2 one (``on`` False: tests compare the two). Returns whether
@@ -2662,6 +2732,9 @@ cdef class Accumulator:
         self.s.times = NULL
         self.s.tcap = 0
         self.s.ntimes = 0
+        self.s.M2 = NULL
+        self.s.used2 = NULL
+        self.s.scnt2 = NULL
 
     def __init__(self, int dz, double gmin, double gh, int G, int ftype, double cutoff,
                  double width, double norm, Lper, int groups, double tmin, double tmax,
@@ -2736,10 +2809,17 @@ cdef class Accumulator:
         self.s.used = &uv[0]
         self.s.scnt = &cv[0]
         self.s.count = 0
+        self.s.halves = 0
         self.s.tsum = 0.0
         self.s.error = 0
         self.s.seconds = 0.0
         self.s.ncap = 0
+        free(self.s.M2)
+        free(self.s.used2)
+        free(self.s.scnt2)
+        self.s.M2 = NULL
+        self.s.used2 = NULL
+        self.s.scnt2 = NULL
         self.s.mass = NULL
         self.s.acc = NULL
         self.s.gidx = NULL
@@ -2748,6 +2828,12 @@ cdef class Accumulator:
         self.s.stt = NULL
 
     def __dealloc__(self):
+        free(self.s.M2)
+        free(self.s.used2)
+        free(self.s.scnt2)
+        self.s.M2 = NULL
+        self.s.used2 = NULL
+        self.s.scnt2 = NULL
         if self.s.direct != NULL:
             free(self.s.direct)
             self.s.direct = NULL
@@ -2812,10 +2898,12 @@ cdef class Accumulator:
                           const double[::1] r, const int[::1] pi, const int[::1] pj,
                           const unsigned char[::1] pact, const double[:, ::1] pforce,
                           const int[::1] qp, const unsigned char[::1] qact,
-                          const double[:, ::1] qforce, double time, long long step=0):
+                          const double[:, ::1] qforce, double time, long long step=0,
+                          int threads=0):
         """One evaluation from arrays (as the engine's hook gets them): particles x, v, r (n);
         pairs pi, pj, pact, pforce (P, 3: force on i); wall contacts qp, qact, qforce (Q, 6:
-        force on the particle, contact point). Call bind(mass, n) first."""
+        force on the particle, contact point); ``threads`` as the engine's (CGView.threads).
+        Call bind(mass, n) first."""
         cdef CGView vw
         cdef int n = x.shape[0]
         if self._mass is None or n > self.s.ncap:
@@ -2848,8 +2936,15 @@ cdef class Accumulator:
         vw.pdir = NULL
         vw.time = time
         vw.step = step
+        vw.threads = threads
         with nogil:
             accumulate(&self.s, &vw)
+
+    @property
+    def halves(self):
+        """Evaluations whose particle kernel ran on two halves of the particles in parallel
+        (threaded engines, at least ``set_chunk_min`` particles)."""
+        return self.s.halves
 
     @property
     def seconds(self):

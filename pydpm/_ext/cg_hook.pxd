@@ -24,7 +24,9 @@ except for pairs with |r_dz| < ``tol`` (the division would cost precision): thes
 get light records as above. The hook must leave rows 0 .. n - 1 of ``psum`` zero when it returns
 (it clears them as it reads them); the engine keeps them zero between passes. Under
 Lees-Edwards (its images shift) the engine writes light records instead and the view's
-``psum`` is NULL.
+``psum`` is NULL. ``threads`` is the engine's thread count (0: serial): a hook may run an OpenMP
+region of that many threads (the engine is between passes); its result must not depend on the
+count (pydpm._ext.cg: fixed chunks).
 """
 
 cdef enum:
@@ -53,5 +55,6 @@ cdef struct CGView:
     const double* pdir         # (nd, 11): z_i, z_i - r_z, f (x) r
     double time
     long long step
+    int threads                # the engine's thread count (0: serial); the hook may use as many
 
 ctypedef void (*cg_hook_fn)(void* state, const CGView* view) noexcept nogil

@@ -1887,6 +1887,7 @@ cdef class Engine:
                     vw.qforce = &self.qfl[0, 0]
             vw.time = self.time
             vw.step = st
+            vw.threads = self.threads
             self.hook_fn[h](self.hook_state[h], &vw)
 
     def set_cg_hooks(self, hooks):
