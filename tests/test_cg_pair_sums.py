@@ -225,13 +225,16 @@ def test_avx512_and_avx2_forms_of_the_particle_kernel_agree():
     assert np.abs(out[False].contact_stress).max() > 0
 
 
-@pytest.mark.parametrize("fields", [FIELDS, ("density", "velocity", "kinetic_stress")])
+@pytest.mark.parametrize("fields", [FIELDS, ("density", "velocity", "kinetic_stress"),
+                                    cg.stat.DEFAULT_FIELDS,
+                                    ("density", "number_density", "volume_fraction")])
 @pytest.mark.parametrize("wide", [True, False])
 def test_bucket_sorted_and_per_particle_forms_of_the_particle_kernel_agree(fields, wide):
     # the polynomial particle kernel sums each bucket's moments in registers over the bucket's
-    # particles (counting-sorted by bucket) for the interleaved rows (with contact stress) and
-    # the kinetic rows; the per-particle form adds every particle to its row. The same run
-    # with each form: the fields agree to round-off, in both the AVX-512 and the AVX2 form
+    # particles (counting-sorted by bucket) for the interleaved rows (with contact stress), the
+    # kinetic rows and the general rows (more values: numbers, fabric; the default: every
+    # field); the per-particle form adds every particle to its row. The same run with each
+    # form: the fields agree to round-off, in both the AVX-512 and the AVX2 form
     from pydpm._ext import cg as _cg
     had_wide = _cg.set_wide(wide)
     try:
@@ -244,7 +247,9 @@ def test_bucket_sorted_and_per_particle_forms_of_the_particle_kernel_agree(field
         scale = max(np.abs(ref[name]).max(), 1e-300)
         assert np.abs(a - ref[name]).max() <= 1e-12 * scale, name
     assert np.abs(out[True].density).max() > 0
-    assert np.abs(out[True].kinetic_stress).max() > 0
+    for name in ("kinetic_stress", "volume_fraction", "fabric"):
+        if name in out[True].data:
+            assert np.abs(out[True].data[name]).max() > 0, name
 
 
 @pytest.mark.parametrize("fields", [FIELDS, ("density", "velocity", "kinetic_stress"), None])

@@ -1477,6 +1477,8 @@ cdef extern from *:
     /* The bucket-sorted form of the particle kernel (1: default; cg_set_sorted: tests); it
        prefetches the rows of the particle CG_PF places on in sorted order */
     #define CG_PF 8
+    /* lanes of the general moment rows (values, pair sums, zeros) per power */
+    #define CG_GEN_LANES 32
     static int cg_sorted = 1;
     static int cg_set_sorted(int on)
     {
@@ -1558,10 +1560,12 @@ cdef extern from *:
     static inline __attribute__((always_inline)) int cg_poly_sorted(
         int n, const double *__restrict x, const double *__restrict v,
         const double *__restrict mass, int dz, double gmin, double gh, double ih, int G, int ci,
-        double cf, double tb, int A1, int inter, int wide, double *__restrict B, int zero_b,
+        double cf, double tb, int A1, int form, int wide, double *__restrict B, int zero_b,
         double *__restrict M, int mw, unsigned char *__restrict used, int *__restrict skey,
-        int *__restrict sord, double *__restrict stt, int *__restrict scnt)
+        int *__restrict sord, double *__restrict stt, int *__restrict scnt,
+        const double *__restrict r, int nk, int bstride, int boff, int fab)
     {
+        const int inter = form == 1;
         const int nbk = (G + 1) * A1 * A1;
         __builtin_memset(scnt, 0, (size_t)(nbk + 1) * sizeof(int));
         for (int k = 0; k < n; k++) {
@@ -1615,6 +1619,85 @@ cdef extern from *:
                     cg_st8(y, cg_ld8(y) + a0[q]);
                     cg_st8(y + 8, cg_ld8(y + 8) + a1[q]);
                     cg_st4(y + 16, cg_ld4(y + 16) + a2[q]);
+                }
+            } else if (form == 2) {
+                /* the general rows (cg_poly_particles CG_GEN_LANES): nk values, then the 9
+                   pair sums (B != NULL), then zeros, 6 powers (the values' 6th is never
+                   read); the lanes are filled through a buffer (nk varies) and summed in
+                   vectors of 8: nv of them for powers 0 .. 4, those from v5 on for power 5
+                   (the ones holding pair sums), so that the sums stay in registers */
+                const int nl = nk + (B != NULL ? 9 : 0);
+                const int nv = (nl + 7) / 8, v5 = B != NULL ? nk / 8 : nv;
+                cg_v8 a[5][4], a5[4];
+                for (int m = 0; m < 4; m++) {
+                    for (int q = 0; q < 5; q++)
+                        a[q][m] = (cg_v8){0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+                    a5[m] = a[0][m];
+                }
+                double buf[32] __attribute__((aligned(64)));
+                for (int m = 0; m < 32; m++)
+                    buf[m] = 0.0;
+                for (int s = p; s < e; s++) {
+                    const int k = sord[s];
+                    if (s + CG_PF < n) {
+                        const int kp = sord[s + CG_PF];
+                        if (B != NULL) {
+                            __builtin_prefetch(B + (Py_ssize_t)bstride * kp + boff, 1);
+                            __builtin_prefetch(B + (Py_ssize_t)bstride * kp + boff + 8, 1);
+                            if (fab)
+                                __builtin_prefetch(B + (Py_ssize_t)bstride * kp + boff + 16, 1);
+                        }
+                        __builtin_prefetch(v + 3 * kp);
+                    }
+                    const double tt = stt[k];
+                    double vals[20];
+                    cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k],
+                                       vals);
+                    double *__restrict b = B != NULL ? B + (Py_ssize_t)bstride * k + boff
+                                                     : NULL;
+                    if (fab) {
+                        for (int m = 0; m < 6; m++)
+                            vals[12 + m] = vals[11] * b[10 + m];
+                        vals[18] = b[16];
+                    }
+                    for (int m = 0; m < nk; m++)
+                        buf[m] = vals[m];
+                    if (b != NULL) {
+                        for (int m = 0; m < 9; m++)
+                            buf[nk + m] = b[m];
+                        if (zero_b)
+                            for (int m = 0; m < bstride; m++)
+                                B[(Py_ssize_t)bstride * k + m] = 0.0;
+                    }
+                    const double t2 = tt * tt;
+                    const double tp[6] = {1.0, tt, t2, t2 * tt, t2 * t2, t2 * t2 * tt};
+                    const cg_v8 P5 = {tp[5], tp[5], tp[5], tp[5], tp[5], tp[5], tp[5], tp[5]};
+    #define CG_GEN_VEC(M)                                                                  \
+                    if (M < nv) {                                                          \
+                        const cg_v8 V = cg_ld8(buf + 8 * M);                               \
+                        for (int q = 0; q < 5; q++) {                                      \
+                            const cg_v8 P = {tp[q], tp[q], tp[q], tp[q], tp[q], tp[q],     \
+                                             tp[q], tp[q]};                                \
+                            a[q][M] += P * V;                                              \
+                        }                                                                  \
+                        if (M >= v5)                                                       \
+                            a5[M] += P5 * V;                                               \
+                    }
+                    CG_GEN_VEC(0)
+                    CG_GEN_VEC(1)
+                    CG_GEN_VEC(2)
+                    CG_GEN_VEC(3)
+    #undef CG_GEN_VEC
+                }
+                for (int m = 0; m < nv; m++) {
+                    for (int q = 0; q < 5; q++) {
+                        double *__restrict y = row + 32 * q + 8 * m;
+                        cg_st8(y, cg_ld8(y) + a[q][m]);
+                    }
+                    if (m >= v5) {
+                        double *__restrict y = row + 32 * 5 + 8 * m;
+                        cg_st8(y, cg_ld8(y) + a5[m]);
+                    }
                 }
             } else if (inter) {
                 cg_v4 a[6][5];
@@ -1711,9 +1794,15 @@ cdef extern from *:
         if (ci + 2 > A1)
             return 2;
         const int kin10 = nk == 10 && ks == 10 && B == NULL && !fab;
-        if (cg_sorted && skey != NULL && (inter || kin10))
-            return cg_poly_sorted(n, x, v, mass, dz, gmin, gh, ih, G, ci, cf, tb, A1, inter,
-                                  wide, B, zero_b, M, mw, used, skey, sord, stt, scnt);
+        /* the general rows (Accumulator: more than 10 values): ks = bs = CG_GEN_LANES,
+           kb = nk, 6 powers */
+        const int gen = ks == CG_GEN_LANES && bs == CG_GEN_LANES && kb == nk &&
+                        nk + (B != NULL ? 9 : 0) <= CG_GEN_LANES && (!fab || B != NULL) &&
+                        mw >= 6 * CG_GEN_LANES;
+        if (cg_sorted && skey != NULL && (inter || kin10 || gen))
+            return cg_poly_sorted(n, x, v, mass, dz, gmin, gh, ih, G, ci, cf, tb, A1,
+                                  inter ? 1 : (kin10 ? 0 : 2), wide, B, zero_b, M, mw, used,
+                                  skey, sord, stt, scnt, r, nk, bstride, boff, fab);
         for (int k = 0; k < n; k++) {
             const double z = x[3 * k + dz], mk = mass[k];
             const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
@@ -2198,7 +2287,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     cdef bint fab = (gr & GR_FABRIC) != 0, cst = (gr & GR_CONTACT) != 0 and (P > 0 or sums)
     cdef bint bnd = (gr & GR_BOUNDARY) != 0 and Q > 0, psi
     cdef bint poly = ft != GAUSS
-    cdef int A1 = s.A1, mw = s.mw, kb = 5 * nk, lo, hi, key
+    cdef int A1 = s.A1, mw = s.mw, lo, hi, key
     cdef double tp[6]
     cdef double* mrow
     cdef Py_ssize_t cur = -1
@@ -2520,14 +2609,24 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             tp[3] = tp[2] * t
             tp[4] = tp[2] * tp[2]
             tp[5] = tp[4] * t
-            # moment-major rows: [t^q value_m] at q * nk + m, then [t^q B_m] at kb + 9 q + m
-            if nk == 10:
+            # the rows' layout (Accumulator): [t^q value_m] at q ks + m, [t^q B_m] at
+            # kb + q bs + m
+            if nk == 10 and s.ks == 10:
                 cg_outer_add10(mrow, tp, 5, vals)
-            else:
+            elif s.ks == nk:
                 cg_outer_add(mrow, tp, 5, vals, nk)
+            else:
+                for q in range(5):
+                    for m in range(nk):
+                        mrow[q * s.ks + m] += tp[q] * vals[m]
             if psi:
-                B[9] = 0.0
-                cg_outer_add10(mrow + kb, tp, 6, B)
+                if s.bs == 10:
+                    B[9] = 0.0
+                    cg_outer_add10(mrow + s.kb, tp, 6, B)
+                else:
+                    for q in range(6):
+                        for m in range(9):
+                            mrow[s.kb + q * s.bs + m] += tp[q] * B[m]
             continue
         # grid points with |z_g - z| < c (exactly the ones with a nonzero weight)
         i0 = first_in_reach(z, c, gmin, gh, ih, G)
@@ -2798,6 +2897,13 @@ cdef class Accumulator:
             self.s.ks = 20
             self.s.kb = 10
             self.s.bs = 20
+        elif self.s.nk > 10 and ftype != GAUSS and ftype != HEAVISIDE:
+            # its general rows (number density, volume fraction, fabric; CG_GEN_LANES): the
+            # values, then the 9 contact sums, per power
+            self.s.mw = 6 * 32
+            self.s.ks = 32
+            self.s.kb = self.s.nk
+            self.s.bs = 32
         nbk = (G + 1) * self.s.A1 * self.s.A1 if ftype != GAUSS else 1
         self._M = np.zeros((nbk, self.s.mw))
         self._used = np.zeros(nbk, np.uint8)
