@@ -252,6 +252,37 @@ def test_bucket_sorted_and_per_particle_forms_of_the_particle_kernel_agree(field
             assert np.abs(out[True].data[name]).max() > 0, name
 
 
+@pytest.mark.parametrize("n_grid,sorted_", [(40, True), (400, False)])
+def test_bucket_sorted_and_per_point_forms_of_the_gaussian_particle_kernel_agree(n_grid,
+                                                                                  sorted_):
+    # the Gaussian's particle part (no contact sums) sums e y^o val per bucket of particles
+    # with the same points in reach (weights norm C_o e y^o: a product of exps) and adds each
+    # bucket's sums to its rows once; per point, every particle scatters exp recurrences. On
+    # a coarse grid (at most 8 points in reach) the sorted form runs, on a fine one it falls
+    # back to the per-point form; either way the same average to round-off
+    from pydpm._ext import cg as _cg
+    grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=n_grid)
+    fields = ("density", "velocity", "kinetic_stress", "number_density", "volume_fraction")
+    out, used = {}, {}
+    try:
+        for form in (True, False):
+            _cg.set_sorted(form)
+            sim = falling()
+            w = cg.RuntimeCG(grid, cg.Gaussian(0.7e-3), average="time", fields=fields)
+            sim.writers[:] = [w]
+            sim.run(steps=6, progress=False)
+            assert w.count == 7
+            out[form], used[form] = w.average, w.compiled.gauss_sorted
+    finally:
+        _cg.set_sorted(True)
+    assert used == {True: 7 if sorted_ else 0, False: 0}
+    ref = out[False].data
+    for name, a in out[True].data.items():
+        scale = max(np.abs(ref[name]).max(), 1e-300)
+        assert np.abs(a - ref[name]).max() <= 1e-12 * scale, name
+    assert np.abs(out[True].kinetic_stress).max() > 0
+
+
 @pytest.mark.parametrize("fields", [FIELDS, ("density", "velocity", "kinetic_stress"), None])
 def test_threaded_halves_of_the_particle_kernel_give_the_same_average(fields):
     # on a threaded engine the polynomial particle kernel runs on two fixed halves of the

@@ -1480,6 +1480,7 @@ cdef extern from *:
     /* lanes of the general moment rows (values, pair sums, zeros) per power */
     #define CG_GEN_LANES 32
     static int cg_sorted = 1;
+    static int cg_sorted_on(void) { return cg_sorted; }
     static int cg_set_sorted(int on)
     {
         const int had = cg_sorted;
@@ -1973,6 +1974,27 @@ cdef extern from *:
         else
             cg_erf_sse(x, y, m);
     }
+    /* y[k] = exp(x[k]), k < m (m a multiple of 4): libmvec's vector exp */
+    extern __m128d _ZGVbN2v_exp(__m128d);
+    extern __m256d _ZGVdN4v_exp(__m256d);
+    __attribute__((target("avx2"))) static void cg_exp_avx2(const double *x, double *y, int m)
+    {
+        for (int k = 0; k < m; k += 4)
+            _mm256_storeu_pd(y + k, _ZGVdN4v_exp(_mm256_loadu_pd(x + k)));
+    }
+    static void cg_exp_many4(const double *x, double *y, int m)
+    {
+        if (cg_erf_wide < 0) {
+            __builtin_cpu_init();
+            cg_erf_wide = __builtin_cpu_supports("avx2") != 0;
+        }
+        if (cg_erf_wide) {
+            cg_exp_avx2(x, y, m);
+            return;
+        }
+        for (int k = 0; k < m; k += 2)
+            _mm_storeu_pd(y + k, _ZGVbN2v_exp(_mm_loadu_pd(x + k)));
+    }
     #define CG_MVEC 1
     #else
     static void cg_erf_many(const double *x, double *y, int m)
@@ -1980,8 +2002,137 @@ cdef extern from *:
         for (int k = 0; k < m; k++)
             y[k] = erf(x[k]);
     }
+    static void cg_exp_many4(const double *x, double *y, int m)
+    {
+        for (int k = 0; k < m; k++)
+            y[k] = exp(x[k]);
+    }
     #define CG_MVEC 0
     #endif
+
+    /* The Gaussian's particle part without contact sums (as cg_gauss_particles), bucket-
+       sorted: a particle whose points in reach are i0 .. i0 + m - 1 (classified exactly as
+       there) has, with t = z - z_i0, weights norm exp(-aa (o gh - t)^2) = norm C_o e y^o on
+       point i0 + o, with C_o = exp(-aa (o gh)^2), e = exp(-aa t^2) and y = exp(2 aa gh t)
+       (all factors within e^+-18 for a cutoff of 3 widths). The particles are counting-sorted
+       by (i0, m), each bucket's sums of e y^o val are made in registers and added to its m
+       rows once, instead of m read-modify-writes per particle; e and y come from a vector exp
+       in blocks of 8 particles. m <= CG_GM (else returns 1 and does nothing: the caller uses
+       cg_gauss_particles). skey, sord (n ints), se, sy (n doubles), scnt ((G + 1) (CG_GM + 1)
+       + 1 ints) are scratch. */
+    #define CG_GM 8
+    static inline __attribute__((always_inline)) void cg_gauss_bucket(
+        const int M, int p, int e_, const int *__restrict sord, const double *__restrict v,
+        const double *__restrict mass, const double *__restrict r, const double *__restrict se,
+        const double *__restrict sy, double *__restrict W, int nw, int i0, int nk,
+        const double *__restrict Cn)
+    {
+        cg_v8 a0[CG_GM];
+        cg_v4 a1[CG_GM];
+        for (int o = 0; o < M; o++) {
+            a0[o] = (cg_v8){0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            a1[o] = (cg_v4){0.0, 0.0, 0.0, 0.0};
+        }
+        for (int s = p; s < e_; s++) {
+            const int k = sord[s];
+            if (s + CG_PF < e_)
+                __builtin_prefetch(v + 3 * sord[s + CG_PF]);
+            double vals[12];
+            cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k], vals);
+            const cg_v8 V0 = {vals[0], vals[1], vals[2], vals[3], vals[4], vals[5], vals[6],
+                              vals[7]};
+            const cg_v4 V1 = {vals[8], vals[9], vals[10], vals[11]};
+            const double y = sy[k];
+            double wq = se[k];
+            for (int o = 0; o < M; o++) {
+                const cg_v8 P = {wq, wq, wq, wq, wq, wq, wq, wq};
+                const cg_v4 P4 = {wq, wq, wq, wq};
+                a0[o] += P * V0;
+                a1[o] += P4 * V1;
+                wq *= y;
+            }
+        }
+        for (int o = 0; o < M; o++) {
+            double *__restrict y = W + (Py_ssize_t)(i0 + o) * nw;
+            double t[12];
+            cg_st8(t, a0[o]);
+            cg_st4(t + 8, a1[o]);
+            for (int m = 0; m < nk; m++)
+                y[m] += Cn[o] * t[m];
+        }
+    }
+
+    CG_CLONES
+    static int cg_gauss_sorted(int n, const double *__restrict x, const double *__restrict v,
+                               const double *__restrict r, const double *__restrict mass,
+                               int dz, double gmin, double gh, double ih, int G, double c,
+                               double aa, double norm, int nk, double *__restrict W, int nw,
+                               int *__restrict skey, int *__restrict sord,
+                               double *__restrict se, double *__restrict sy,
+                               int *__restrict scnt)
+    {
+        const int A = CG_GM + 1, nbk = (G + 1) * A;
+        double Cn[CG_GM];
+        for (int o = 0; o < CG_GM; o++)
+            Cn[o] = norm * exp(-aa * (o * gh) * (o * gh));
+        __builtin_memset(scnt, 0, (size_t)(nbk + 1) * sizeof(int));
+        double ea[8], ya[8];
+        for (int k0 = 0; k0 < n; k0 += 8) {
+            const int k1 = k0 + 8 < n ? k0 + 8 : n;
+            for (int k = k0; k < k0 + 8; k++) {
+                ea[k - k0] = 0.0;
+                ya[k - k0] = 0.0;
+            }
+            for (int k = k0; k < k1; k++) {
+                const double z = x[3 * k + dz];
+                if (z != z)
+                    return 2;
+                double s = (z - c - gmin) * ih;
+                int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
+                while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
+                    i0--;
+                while (i0 < G && gmin + i0 * gh - z <= -c)
+                    i0++;
+                int i1 = i0;
+                while (i1 < G && gmin + i1 * gh - z < c)
+                    i1++;
+                const int m = i1 - i0;
+                if (m > CG_GM)
+                    return 1;
+                const double t = z - (gmin + i0 * gh);
+                skey[k] = m > 0 ? i0 * A + m : -1;
+                ea[k - k0] = -aa * t * t;
+                ya[k - k0] = 2.0 * aa * gh * t;
+                if (m > 0)
+                    scnt[i0 * A + m + 1]++;
+            }
+            cg_exp_many4(ea, ea, 8);
+            cg_exp_many4(ya, ya, 8);
+            for (int k = k0; k < k1; k++) {
+                se[k] = ea[k - k0];
+                sy[k] = ya[k - k0];
+            }
+        }
+        for (int key = 0; key < nbk; key++)
+            scnt[key + 1] += scnt[key];
+        const int nin = scnt[nbk];
+        for (int k = 0; k < n; k++)
+            if (skey[k] >= 0)
+                sord[scnt[skey[k]]++] = k;
+        /* now scnt[key] is the end of key's run in sord */
+        int p = 0;
+        while (p < nin) {
+            const int key = skey[sord[p]], e_ = scnt[key];
+            const int i0 = key / A, m = key % A;
+            switch (m) {
+    #define CG_GB(MM) case MM: cg_gauss_bucket(MM, p, e_, sord, v, mass, r, se, sy, W, nw, i0, nk, Cn); break;
+            CG_GB(1) CG_GB(2) CG_GB(3) CG_GB(4) CG_GB(5) CG_GB(6) CG_GB(7) CG_GB(8)
+    #undef CG_GB
+            }
+            p = e_;
+        }
+        return 0;
+    }
 
     /* The Gaussian's particle part with the engine's pair sums (contact stress, no fabric;
        nk <= 12): cg_gauss_particles' phi-weighted values, and the pair-sum row B (9 values,
@@ -2110,6 +2261,11 @@ cdef extern from * nogil:
                                  int nw, int acs, double* B, int pw, double half, double gc,
                                  double sq, double* sat)
     int CG_MVEC
+    int CG_GM
+    int cg_gauss_sorted(int n, const double* x, const double* v, const double* r,
+                        const double* mass, int dz, double gmin, double gh, double ih, int G,
+                        double c, double aa, double norm, int nk, double* W, int nw, int* skey,
+                        int* sord, double* se, double* sy, int* scnt)
     int cg_poly_particles(int n, const double* x, const double* v, const double* r,
                           const double* mass, int dz, double gmin, double gh, double ih, int G,
                           double c, int A1, int nk, double* B, int bstride, int boff,
@@ -2118,6 +2274,7 @@ cdef extern from * nogil:
     int cg_set_wide(int on)
     int cg_use_wide()
     int cg_set_sorted(int on)
+    int cg_sorted_on()
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
                      double ctol, double* acc, int* direct)
@@ -2187,7 +2344,8 @@ cdef struct AccState:
     int dcap
     int* skey          # (ncap) the bucket-sorted particle kernel's keys (cg_poly_sorted),
     int* sord          # (ncap) order,
-    double* stt        # (ncap) z - z_bucket
+    double* stt        # (ncap) z - z_bucket (the Gaussian's sorted kernel: e)
+    double* sy         # (ncap) the Gaussian's sorted kernel: y (cg_gauss_sorted)
     int* scnt          # ((G + 1) A1 A1 + 1) and counters
     # threaded engines (CGView.threads >= 1, at least cg_chunk_min particles): the particle
     # kernel runs on two fixed halves of the particles in parallel, the second into a moment
@@ -2197,6 +2355,7 @@ cdef struct AccState:
     unsigned char* used2
     int* scnt2
     long long halves   # evaluations whose particle kernel ran on the two halves
+    long long gsorted  # evaluations whose Gaussian particle kernel ran bucket-sorted
 
 
 cdef inline double horner5(const double* p, double t) noexcept nogil:
@@ -2521,7 +2680,15 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             return 0
         return 1 if (psi and sums) else 0
     if ft == GAUSS and not psi and not fab:
-        cg_gauss_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W, NW)
+        # bucket-sorted (cg_gauss_sorted); per particle where a particle has more than CG_GM
+        # points in reach (fine grids)
+        if s.sy == NULL or not cg_sorted_on() or cg_gauss_sorted(
+                n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W, NW, s.skey,
+                s.sord, s.stt, s.sy, s.scnt):
+            cg_gauss_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W,
+                               NW)
+        else:
+            s.gsorted += 1
         return 0
     qq = exp(-2.0 * aa * gh * gh)      # the Gaussian's ratio recurrence (below)
     if sums and psi and not poly:
@@ -2820,7 +2987,7 @@ cdef class Accumulator:
     since the last call.
     """
     cdef AccState s
-    cdef object _mass, _acc, _gidx, _W, _M, _used, _skey, _sord, _stt, _scnt
+    cdef object _mass, _acc, _gidx, _W, _M, _used, _skey, _sord, _stt, _scnt, _sy
     cdef public long long every, last_step
     cdef public bint needs_contacts
     cdef public bint use_pair_sums     # offer pair_sums to the engine (False: light records)
@@ -2907,7 +3074,9 @@ cdef class Accumulator:
         nbk = (G + 1) * self.s.A1 * self.s.A1 if ftype != GAUSS else 1
         self._M = np.zeros((nbk, self.s.mw))
         self._used = np.zeros(nbk, np.uint8)
-        self._scnt = np.zeros(nbk + 1, np.int32)
+        # counters of the bucket sorts (the Gaussian's: (first point in reach, points))
+        self._scnt = np.zeros((nbk if ftype != GAUSS else (G + 1) * (CG_GM + 1)) + 1,
+                              np.int32)
         cdef double[:, ::1] Mv = self._M
         cdef unsigned char[::1] uv = self._used
         cdef int[::1] cv = self._scnt
@@ -2916,6 +3085,7 @@ cdef class Accumulator:
         self.s.scnt = &cv[0]
         self.s.count = 0
         self.s.halves = 0
+        self.s.gsorted = 0
         self.s.tsum = 0.0
         self.s.error = 0
         self.s.seconds = 0.0
@@ -2932,6 +3102,7 @@ cdef class Accumulator:
         self.s.skey = NULL
         self.s.sord = NULL
         self.s.stt = NULL
+        self.s.sy = NULL
 
     def __dealloc__(self):
         free(self.s.M2)
@@ -2965,6 +3136,7 @@ cdef class Accumulator:
             self._skey = np.zeros(cap, np.int32)
             self._sord = np.zeros(cap, np.int32)
             self._stt = np.zeros(cap)
+            self._sy = np.zeros(cap)
             av = self._acc
             gv = self._gidx
             self.s.acc = &av[0, 0]
@@ -2975,6 +3147,8 @@ cdef class Accumulator:
             self.s.sord = &gv[0]
             tv = self._stt
             self.s.stt = &tv[0]
+            tv = self._sy
+            self.s.sy = &tv[0]
             self.s.ncap = cap
         if n > self.s.ncap:
             raise ValueError("bind: capacity")
@@ -3051,6 +3225,12 @@ cdef class Accumulator:
         """Evaluations whose particle kernel ran on two halves of the particles in parallel
         (threaded engines, at least ``set_chunk_min`` particles)."""
         return self.s.halves
+
+    @property
+    def gauss_sorted(self):
+        """Evaluations whose Gaussian particle kernel ran bucket-sorted (cg_gauss_sorted: at
+        most 8 grid points in any particle's reach; else per particle)."""
+        return self.s.gsorted
 
     @property
     def seconds(self):
