@@ -252,17 +252,20 @@ def test_bucket_sorted_and_per_particle_forms_of_the_particle_kernel_agree(field
             assert np.abs(out[True].data[name]).max() > 0, name
 
 
+@pytest.mark.parametrize("fields", [("density", "velocity", "kinetic_stress", "number_density",
+                                     "volume_fraction"), FIELDS])
 @pytest.mark.parametrize("n_grid,sorted_", [(40, True), (400, False)])
 def test_bucket_sorted_and_per_point_forms_of_the_gaussian_particle_kernel_agree(n_grid,
-                                                                                  sorted_):
-    # the Gaussian's particle part (no contact sums) sums e y^o val per bucket of particles
-    # with the same points in reach (weights norm C_o e y^o: a product of exps) and adds each
-    # bucket's sums to its rows once; per point, every particle scatters exp recurrences. On
-    # a coarse grid (at most 8 points in reach) the sorted form runs, on a fine one it falls
-    # back to the per-point form; either way the same average to round-off
+                                                                                  sorted_,
+                                                                                  fields):
+    # the Gaussian's particle part sums e y^o val per bucket of particles with the same
+    # points in reach (weights norm C_o e y^o: a product of exps), and with the engine's pair
+    # sums (contact stress) Phi(u) B from each particle's vector erf, and adds each bucket's
+    # sums to its rows once; per point, every particle scatters exp recurrences. On a coarse
+    # grid (at most 8 points in reach) the sorted form runs, on a fine one it falls back to
+    # the per-point form; either way the same average to round-off
     from pydpm._ext import cg as _cg
     grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=n_grid)
-    fields = ("density", "velocity", "kinetic_stress", "number_density", "volume_fraction")
     out, used = {}, {}
     try:
         for form in (True, False):
@@ -281,6 +284,8 @@ def test_bucket_sorted_and_per_point_forms_of_the_gaussian_particle_kernel_agree
         scale = max(np.abs(ref[name]).max(), 1e-300)
         assert np.abs(a - ref[name]).max() <= 1e-12 * scale, name
     assert np.abs(out[True].kinetic_stress).max() > 0
+    if "contact_stress" in fields:
+        assert np.abs(out[True].contact_stress).max() > 0
 
 
 @pytest.mark.parametrize("fields", [FIELDS, ("density", "velocity", "kinetic_stress"), None])

@@ -2093,7 +2093,13 @@ cdef extern from *:
                     i0--;
                 while (i0 < G && gmin + i0 * gh - z <= -c)
                     i0++;
-                int i1 = i0;
+                /* the first point out of reach above (as in cg_gauss_sums_sorted) */
+                const double s1 = (z + c - gmin) * ih;
+                int i1 = s1 <= 0.0 ? 0 : (s1 >= G ? G : (int)s1 + ((double)(int)s1 < s1));
+                if (i1 < i0)
+                    i1 = i0;
+                while (i1 > i0 && gmin + (i1 - 1) * gh - z >= c)
+                    i1--;
                 while (i1 < G && gmin + i1 * gh - z < c)
                     i1++;
                 const int m = i1 - i0;
@@ -2201,6 +2207,180 @@ cdef extern from *:
         }
     }
 
+    /* cg_gauss_sums_particles bucket-sorted (as cg_gauss_sorted): per bucket of particles with
+       the same points in reach i0 .. i0 + m - 1, the phi-weighted values as there (norm C_o e
+       y^o), the Phi-weighted pair sums (Phi from the vector erf of each particle's m
+       distances) and the pair sums' total for sat (at i0 + m) summed in registers and added
+       once. Returns 1 (nothing done) if a particle has more than CG_GM points in reach. */
+    static inline __attribute__((always_inline)) void cg_gauss_sums_bucket(
+        const int M, int p, int e_, const int *__restrict sord, const double *__restrict x,
+        int dz, const double *__restrict v, const double *__restrict mass,
+        const double *__restrict r, const double *__restrict se, const double *__restrict sy,
+        double *__restrict W, int nw, int acs, double *__restrict B, int pw, double *sat,
+        int i0, int nk, const double *__restrict Cn, double gmin, double gh, double norm,
+        double half, double gc, double sq)
+    {
+        cg_v8 a0[CG_GM], b0[CG_GM];
+        cg_v4 a1[CG_GM];
+        double b1[CG_GM];
+        double bs[9] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+        for (int o = 0; o < M; o++) {
+            a0[o] = (cg_v8){0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            b0[o] = a0[o];
+            a1[o] = (cg_v4){0.0, 0.0, 0.0, 0.0};
+            b1[o] = 0.0;
+        }
+        double zg[CG_GM];
+        for (int o = 0; o < M; o++)
+            zg[o] = gmin + (i0 + o) * gh;
+        for (int s = p; s < e_; s++) {
+            const int k = sord[s];
+            if (s + CG_PF < e_) {
+                const int kp = sord[s + CG_PF];
+                __builtin_prefetch(v + 3 * kp);
+                __builtin_prefetch(B + (Py_ssize_t)pw * kp, 1);
+                __builtin_prefetch(B + (Py_ssize_t)pw * kp + 8, 1);
+            }
+            const double z = x[3 * k + dz];
+            double vals[12];
+            cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k], vals);
+            const cg_v8 V0 = {vals[0], vals[1], vals[2], vals[3], vals[4], vals[5], vals[6],
+                              vals[7]};
+            const cg_v4 V1 = {vals[8], vals[9], vals[10], vals[11]};
+            double *__restrict b = B + (Py_ssize_t)pw * k;
+            const cg_v8 BV = cg_ld8(b);
+            const double b8 = b[8];
+            for (int m = 0; m < 9; m++)
+                bs[m] += b[m];
+            for (int m = 0; m < pw; m++)
+                b[m] = 0.0;
+            double ua[CG_GM], ea[CG_GM];
+            for (int o = 0; o < M; o++)
+                ua[o] = fabs(zg[o] - z) * sq;
+            cg_erf_many(ua, ea, M);
+            const double y = sy[k];
+            double wq = se[k];
+            for (int o = 0; o < M; o++) {
+                const cg_v8 P = {wq, wq, wq, wq, wq, wq, wq, wq};
+                const cg_v4 P4 = {wq, wq, wq, wq};
+                a0[o] += P * V0;
+                a1[o] += P4 * V1;
+                wq *= y;
+                const double ps = gc * ea[o];
+                const double ph = zg[o] - z >= 0.0 ? norm * (half + ps) : norm * (half - ps);
+                const cg_v8 PH = {ph, ph, ph, ph, ph, ph, ph, ph};
+                b0[o] += PH * BV;
+                b1[o] += ph * b8;
+            }
+        }
+        for (int o = 0; o < M; o++) {
+            double *__restrict row = W + (Py_ssize_t)(i0 + o) * nw;
+            double t[12];
+            cg_st8(t, a0[o]);
+            cg_st4(t + 8, a1[o]);
+            for (int m = 0; m < nk; m++)
+                row[m] += Cn[o] * t[m];
+            cg_st8(t, b0[o]);
+            for (int m = 0; m < 8; m++)
+                row[acs + m] += t[m];
+            row[acs + 8] += b1[o];
+        }
+        for (int m = 0; m < 9; m++)
+            sat[9 * (i0 + M) + m] += bs[m];
+    }
+
+    CG_CLONES
+    static int cg_gauss_sums_sorted(int n, const double *__restrict x,
+                                    const double *__restrict v, const double *__restrict r,
+                                    const double *__restrict mass, int dz, double gmin,
+                                    double gh, double ih, int G, double c, double aa,
+                                    double norm, int nk, double *__restrict W, int nw, int acs,
+                                    double *__restrict B, int pw, double half, double gc,
+                                    double sq, double *__restrict sat, int *__restrict skey,
+                                    int *__restrict sord, double *__restrict se,
+                                    double *__restrict sy, int *__restrict scnt)
+    {
+        const int A = CG_GM + 1, nbk = (G + 1) * A;
+        double Cn[CG_GM];
+        for (int o = 0; o < CG_GM; o++)
+            Cn[o] = norm * exp(-aa * (o * gh) * (o * gh));
+        __builtin_memset(scnt, 0, (size_t)(nbk + 1) * sizeof(int));
+        /* the keys first (nothing written if a particle has too many points in reach) */
+        for (int k = 0; k < n; k++) {
+            const double z = x[3 * k + dz];
+            if (z != z)
+                return 1;
+            double s = (z - c - gmin) * ih;
+            int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
+            while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
+                i0--;
+            while (i0 < G && gmin + i0 * gh - z <= -c)
+                i0++;
+            /* the first point out of reach above, as the scan from i0 finds it: from the
+               ceiling of its estimate, corrected with the same comparison (z_g - z grows
+               with g) */
+            const double s1 = (z + c - gmin) * ih;
+            int i1 = s1 <= 0.0 ? 0 : (s1 >= G ? G : (int)s1 + ((double)(int)s1 < s1));
+            if (i1 < i0)
+                i1 = i0;
+            while (i1 > i0 && gmin + (i1 - 1) * gh - z >= c)
+                i1--;
+            while (i1 < G && gmin + i1 * gh - z < c)
+                i1++;
+            const int m = i1 - i0;
+            if (m > CG_GM)
+                return 1;
+            skey[k] = i0 * A + m;
+            se[k] = z - (gmin + i0 * gh);
+        }
+        double ea[8], ya[8];
+        for (int k0 = 0; k0 < n; k0 += 8) {
+            const int k1 = k0 + 8 < n ? k0 + 8 : n;
+            for (int k = k0; k < k0 + 8; k++) {
+                const double t = k < k1 ? se[k] : 0.0;
+                ea[k - k0] = -aa * t * t;
+                ya[k - k0] = 2.0 * aa * gh * t;
+            }
+            cg_exp_many4(ea, ea, 8);
+            cg_exp_many4(ya, ya, 8);
+            for (int k = k0; k < k1; k++) {
+                se[k] = ea[k - k0];
+                sy[k] = ya[k - k0];
+            }
+        }
+        for (int k = 0; k < n; k++) {
+            if (skey[k] % A == 0) {
+                /* no point in reach: only the saturated Phi beyond (at i0 = i1) */
+                double *__restrict b = B + (Py_ssize_t)pw * k;
+                const int i0 = skey[k] / A;
+                for (int m = 0; m < 9; m++)
+                    sat[9 * i0 + m] += b[m];
+                for (int m = 0; m < pw; m++)
+                    b[m] = 0.0;
+                continue;
+            }
+            scnt[skey[k] + 1]++;
+        }
+        for (int key = 0; key < nbk; key++)
+            scnt[key + 1] += scnt[key];
+        const int nin = scnt[nbk];
+        for (int k = 0; k < n; k++)
+            if (skey[k] % A)
+                sord[scnt[skey[k]]++] = k;
+        int p = 0;
+        while (p < nin) {
+            const int key = skey[sord[p]], e_ = scnt[key];
+            const int i0 = key / A, m = key % A;
+            switch (m) {
+    #define CG_GSB(MM) case MM: cg_gauss_sums_bucket(MM, p, e_, sord, x, dz, v, mass, r, se, sy, W, nw, acs, B, pw, sat, i0, nk, Cn, gmin, gh, norm, half, gc, sq); break;
+            CG_GSB(1) CG_GSB(2) CG_GSB(3) CG_GSB(4) CG_GSB(5) CG_GSB(6) CG_GSB(7) CG_GSB(8)
+    #undef CG_GSB
+            }
+            p = e_;
+        }
+        return 0;
+    }
+
     static inline double cg_min_image(double d, double L)
     {
         if (L > 0.0 && (d > 0.5 * L || d < -0.5 * L))
@@ -2262,6 +2442,12 @@ cdef extern from * nogil:
                                  double sq, double* sat)
     int CG_MVEC
     int CG_GM
+    int cg_gauss_sums_sorted(int n, const double* x, const double* v, const double* r,
+                             const double* mass, int dz, double gmin, double gh, double ih,
+                             int G, double c, double aa, double norm, int nk, double* W,
+                             int nw, int acs, double* B, int pw, double half, double gc,
+                             double sq, double* sat, int* skey, int* sord, double* se,
+                             double* sy, int* scnt)
     int cg_gauss_sorted(int n, const double* x, const double* v, const double* r,
                         const double* mass, int dz, double gmin, double gh, double ih, int G,
                         double c, double aa, double norm, int nk, double* W, int nw, int* skey,
@@ -2699,10 +2885,18 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             s.error = 3
             return 0
         if ft == GAUSS and nk <= AC_VOL + 1:
-            # in C (cg_gauss_sums_particles: libmvec's vector erf where the build found it)
-            cg_gauss_sums_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm,
-                                    nk, W, NW, AC_CS, <double*>vw.psum, vw.pw, half, gc, sq,
-                                    sat)
+            # in C (libmvec's vector erf where the build found it): bucket-sorted
+            # (cg_gauss_sums_sorted), per particle where one has more than CG_GM points in
+            # reach
+            if s.sy != NULL and cg_sorted_on() and not cg_gauss_sums_sorted(
+                    n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W, NW, AC_CS,
+                    <double*>vw.psum, vw.pw, half, gc, sq, sat, s.skey, s.sord, s.stt, s.sy,
+                    s.scnt):
+                s.gsorted += 1
+            else:
+                cg_gauss_sums_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa,
+                                        norm, nk, W, NW, AC_CS, <double*>vw.psum, vw.pw, half,
+                                        gc, sq, sat)
             n = 0                       # the particle loop below has nothing left to do
     for k in range(n):
         z = x[3 * k + dz]
