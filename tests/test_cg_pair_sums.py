@@ -403,8 +403,9 @@ def test_pair_sums_after_the_generic_pair_loop_equal_post_processing(fields):
     assert post.count == 12
     compare(comp.average, post.mean(), 1e-12)
     assert np.abs(comp.average.contact_stress).max() > 0
-    # on threads (the threaded generic loop: no fast kernels for these laws) the same pass
-    # runs after it, serially in list order: the same average, bit for bit on 1 and 2 threads
+    # on threads (the threaded generic loop: no fast kernels for these laws) the pass runs
+    # after it on two fixed halves of the list: the same average, bit for bit on 1 and 2
+    # threads
     avg = {}
     for th in (1, 2):
         c = hertz_column(threads=th)

@@ -18,7 +18,8 @@ row i and added to row j of ``psum`` (n, 10: 9 values and a zero pad; or n, 18 i
 for fabric too: then 10 .. 16 hold the sums over both particles' contacts of n (x) n, xx xy xz
 yy yz zz with n = r / |r|, and the contact count, 17 a zero pad). The columns T[3a + dz] (f_a
 itself) hold, for every particle, minus its total pair force (made from the forces after the
-pair loop, so they cover every pair); the other six columns are summed per pair, in list order,
+pair loop, so they cover every pair); the other six columns are summed per pair (serial
+engines: in list order; threaded ones: two fixed halves of the list, the same for any count),
 except for pairs with |r_dz| < ``tol`` (the division would cost precision): these are listed in
 ``pdir`` (nd, 11) as x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero. Wall candidates
 get light records as above. The hook must leave rows 0 .. n - 1 of ``psum`` zero when it returns

@@ -15,7 +15,7 @@ import numpy as np
 from cython.parallel cimport prange
 
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
-from libc.string cimport memset, memcpy
+from libc.string cimport memset, memcpy, memmove
 from libc.stdlib cimport malloc, realloc, free
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
@@ -404,6 +404,7 @@ cdef class Engine:
     cdef int hook_contacts[CG_MAX_HOOKS]
     cdef int hook_sums[CG_MAX_HOOKS]     # 1: the hook reads per-particle pair sums (CG_REC_PSUM)
     cdef double[:, ::1] psum, pdir
+    cdef double[:, ::1] psum2               # threaded engines: rows a chunk does not own
     cdef int[::1] alist
     cdef int psum_dz, psum_ok, psum_dirty, psum_w
     cdef public int psum_nd                 # pairs of the last sums listed for direct scatter
@@ -518,6 +519,7 @@ cdef class Engine:
         self.psum = np.zeros((0, 10))
         self.psum_w = 10
         self.pdir = np.zeros((0, 11))
+        self.psum2 = np.zeros((0, 10))
         self.alist = np.zeros(0, np.intc)
         self.psum_ok = 0
         self.psum_nd = 0
@@ -1989,6 +1991,10 @@ cdef class Engine:
                 if self.psum.shape[0] < max(self.n, 1):
                     self.psum = np.zeros((max(self.n, 1) + self.n // 4, self.psum_w))
                     self.psum_dirty = 0
+                if self.threads >= 1 and (self.psum2.shape[0] < self.psum.shape[0] or
+                                          self.psum2.shape[1] != self.psum_w):
+                    # zero between passes (_psum_pass_split clears the rows it merges)
+                    self.psum2 = np.zeros((self.psum.shape[0], self.psum_w))
                 if self.pdir.shape[0] < max(self.npairs, 1):
                     # rows are written only for the few pairs nearly perpendicular to the axis
                     self.pdir = np.empty((max(self.npairs, 1) + self.npairs // 4, 11))
@@ -2465,8 +2471,8 @@ cdef class Engine:
                 c.err_value = cc[ch].err_value
         self.far_fraction = nfar / <double> P if P > 0 else 0.0
         if c.psum != NULL:
-            # serially, in list order: the serial pass's numbers for every thread count
-            self._psum_pass(c, f)
+            # in two fixed halves (the same numbers for every thread count)
+            self._psum_pass_split(c, f, nth)
         if Q > 0:
             self._walls_fast_threaded(c, f, t, nth)
 
@@ -2520,6 +2526,51 @@ cdef class Engine:
         c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper, c.L[0],
                                 c.L[1], c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum,
                                 c.pdir, c.nd)
+        if f != NULL:
+            psum_force_column(c, self.n, f)
+
+    cdef void _psum_pass_split(self, Ctx* c, const double* f, int nth) noexcept nogil:
+        # _psum_pass on threaded engines: the candidates in two fixed halves, scanned and
+        # summed in parallel; chunk 0 owns the rows below h (the first particle of the second
+        # half's pairs), chunk 1 the others; a row a chunk does not own goes to psum2 (the
+        # other chunk never writes it there), added to psum afterwards. The halves do not
+        # depend on the thread count, so neither do the sums (they differ from the serial
+        # pass's at round-off: another order). Direct pairs: each half into pdir from its
+        # first candidate, then moved together.
+        cdef long P = self.npairs, K, hsplit, lo, hi, r0, m
+        cdef int ch, w = c.pw
+        cdef long na[2]
+        cdef int nd[2]
+        cdef long fr[4]
+        cdef int* alist = &self.alist[0]
+        cdef double* ps = c.psum
+        cdef double* ps2
+        if P < 2 or self.psum2.shape[0] < self.n or self.psum2.shape[1] != w:
+            self._psum_pass(c, f)
+            return
+        ps2 = &self.psum2[0, 0]
+        K = P // 2
+        hsplit = c.pi[K]
+        for ch in prange(2, nogil=True, num_threads=2 if nth >= 2 else 1, schedule="static",
+                         chunksize=1):
+            lo = 0 if ch == 0 else K
+            hi = K if ch == 0 else P
+            # the listed indices are relative to the chunk's first candidate, and so are the
+            # candidate arrays the chunk's pass reads
+            na[ch] = pydpm_list_active(hi - lo, c.pact + lo, alist + lo)
+            nd[ch] = pydpm_psum_light_split(
+                na[ch], alist + lo, c.pi + lo, c.pj + lo, c.pfl + 3 * lo, c.x,
+                c.img + 3 * lo if c.img != NULL else NULL, c.anyper, c.L[0], c.L[1], c.L[2],
+                c.psum_dz, w == 18, c.psum_tol, ps, c.pdir + 11 * (c.nd if ch == 0 else lo), 0,
+                0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch)
+        for ch in range(2):
+            for r0 in range(fr[2 * ch], fr[2 * ch + 1] + 1):
+                for m in range(w):
+                    ps[w * r0 + m] += ps2[w * r0 + m]
+                    ps2[w * r0 + m] = 0.0
+        if nd[1]:
+            memmove(c.pdir + 11 * (c.nd + nd[0]), c.pdir + 11 * K, 11 * nd[1] * sizeof(double))
+        c.nd = c.nd + nd[0] + nd[1]
         if f != NULL:
             psum_force_column(c, self.n, f)
 
@@ -2630,8 +2681,8 @@ cdef class Engine:
             t[3 * i + 1] = t1
             t[3 * i + 2] = t2
         if c.psum != NULL:
-            # serially, in list order (the serial pass's order for every thread count)
-            self._psum_pass(c, NULL)
+            # in two fixed halves (the same numbers for every thread count)
+            self._psum_pass_split(c, NULL, nth)
 
     # ---- CG export (cgrun helper)
     def cg_records(self):
@@ -2875,6 +2926,11 @@ cdef extern from *:
                          const double* pfl, const double* x, const signed char* img,
                          int anyper, double L0, double L1, double L2, int dz, int fab,
                          double tol, double* psum, double* pdir, int nd) noexcept nogil
+    int pydpm_psum_light_split(long na, const int* act, const int* pi, const int* pj,
+                               const double* pfl, const double* x, const signed char* img,
+                               int anyper, double L0, double L1, double L2, int dz, int fab,
+                               double tol, double* psum, double* pdir, int nd, long lo,
+                               long hi, double* psum2, long* fr) noexcept nogil
 
 
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:

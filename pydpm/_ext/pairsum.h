@@ -155,9 +155,11 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     long na, const int *__restrict act, const int *__restrict pi, const int *__restrict pj,
     const double *__restrict pfl, const double *__restrict x, const signed char *__restrict img,
     int anyper, double L0, double L1, double L2, const int dz, const int fab, double tol,
-    double *__restrict psum, double *__restrict pdir, int nd)
+    double *__restrict psum, double *__restrict pdir, int nd, const int split, long lo,
+    long hi, double *__restrict psum2, long *__restrict fr)
 {
     const int pw = fab ? 18 : 10;
+    long fmin = fr[0], fmax = fr[1];
     for (long a = 0; a < na; a++) {
         const long k = act[a], i = pi[k], j = pj[k];
         const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pfl + 3 * k;
@@ -175,6 +177,19 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
             }
         }
         double *bi = psum + pw * i, *bj = psum + pw * j;
+        if (split) {
+            /* rows outside this chunk's [lo, hi) into psum2 (no other chunk writes there),
+               their range kept for the merge */
+            const int fi = i < lo || i >= hi, fj = j < lo || j >= hi;
+            bi = (fi ? psum2 : psum) + pw * i;
+            bj = (fj ? psum2 : psum) + pw * j;
+            const long ni = fi ? i : fmin, xi_ = fi ? i : fmax;
+            const long nj = fj ? j : fmin, xj_ = fj ? j : fmax;
+            fmin = ni < fmin ? ni : fmin;
+            fmin = nj < fmin ? nj : fmin;
+            fmax = xi_ > fmax ? xi_ : fmax;
+            fmax = xj_ > fmax ? xj_ : fmax;
+        }
         if (fab)
             pydpm_psum_fabric(bi, bj, r0, r1, r2);
         if (__builtin_expect(pydpm_psum_pair6_dz(bi, bj, dz, tol, f[0], f[1], f[2], r0, r1, r2),
@@ -187,6 +202,8 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
                 b[2 + 3 * m + dz] = 0.0;
         }
     }
+    fr[0] = fmin;
+    fr[1] = fmax;
     return nd;
 }
 
@@ -209,8 +226,29 @@ static int pydpm_psum_light(long na, const int *act, const int *pi, const int *p
                             int anyper, double L0, double L1, double L2, int dz, int fab,
                             double tol, double *psum, double *pdir, int nd)
 {
+    long fr[2] = {0, -1};
 #define PYDPM_PSL(DZ, FAB) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0, L1, \
-                                               L2, DZ, FAB, tol, psum, pdir, nd)
+                                               L2, DZ, FAB, tol, psum, pdir, nd, 0, 0, 0,  \
+                                               psum, fr)
+    if (!fab)
+        return dz == 2 ? PYDPM_PSL(2, 0) : (dz == 0 ? PYDPM_PSL(0, 0) : PYDPM_PSL(1, 0));
+    return dz == 2 ? PYDPM_PSL(2, 1) : (dz == 0 ? PYDPM_PSL(0, 1) : PYDPM_PSL(1, 1));
+#undef PYDPM_PSL
+}
+
+/* One chunk of the threaded engines' pass (Engine._psum_pass_split): the same sums, with the
+   rows outside [lo, hi) into psum2 (fr: their least and largest index, fr[1] < fr[0] if none) */
+static int pydpm_psum_light_split(long na, const int *act, const int *pi, const int *pj,
+                                  const double *pfl, const double *x, const signed char *img,
+                                  int anyper, double L0, double L1, double L2, int dz, int fab,
+                                  double tol, double *psum, double *pdir, int nd, long lo,
+                                  long hi, double *psum2, long *fr)
+{
+    fr[0] = 0x7fffffffL;
+    fr[1] = -1;
+#define PYDPM_PSL(DZ, FAB) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0, L1, \
+                                               L2, DZ, FAB, tol, psum, pdir, nd, 1, lo, hi, \
+                                               psum2, fr)
     if (!fab)
         return dz == 2 ? PYDPM_PSL(2, 0) : (dz == 0 ? PYDPM_PSL(0, 0) : PYDPM_PSL(1, 0));
     return dz == 2 ? PYDPM_PSL(2, 1) : (dz == 0 ? PYDPM_PSL(0, 1) : PYDPM_PSL(1, 1));
