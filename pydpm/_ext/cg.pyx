@@ -1962,14 +1962,41 @@ cdef extern from *:
             y[k] = b[0];
         }
     }
+    /* AVX-512: 8 lanes (the Gaussian's sorted kernels call it with one particle's 5-8
+       points) */
+    extern __m512d _ZGVeN8v_erf(__m512d);
+    extern __m512d _ZGVeN8v_exp(__m512d);
+    __attribute__((target("avx512f"))) static void cg_erf_avx512(const double *x, double *y,
+                                                                 int m)
+    {
+        for (int k = 0; k < m; k += 8) {
+            const __mmask8 mk = m - k >= 8 ? 0xFF : (__mmask8)((1u << (m - k)) - 1u);
+            const __m512d e = _ZGVeN8v_erf(_mm512_maskz_loadu_pd(mk, x + k));
+            _mm512_mask_storeu_pd(y + k, mk, e);
+        }
+    }
+    __attribute__((target("avx512f"))) static void cg_exp_avx512(const double *x, double *y,
+                                                                 int m)
+    {
+        for (int k = 0; k < m; k += 8)
+            _mm512_storeu_pd(y + k, _ZGVeN8v_exp(_mm512_loadu_pd(x + k)));
+    }
+    /* -1 not yet asked, 0 SSE2, 1 AVX2, 2 AVX-512 */
     static int cg_erf_wide = -1;
-    static void cg_erf_many(const double *x, double *y, int m)
+    static inline void cg_erf_init(void)
     {
         if (cg_erf_wide < 0) {
             __builtin_cpu_init();
-            cg_erf_wide = __builtin_cpu_supports("avx2") != 0;
+            cg_erf_wide = __builtin_cpu_supports("avx512f") ? 2
+                          : (__builtin_cpu_supports("avx2") != 0);
         }
-        if (cg_erf_wide)
+    }
+    static void cg_erf_many(const double *x, double *y, int m)
+    {
+        cg_erf_init();
+        if (cg_erf_wide == 2)
+            cg_erf_avx512(x, y, m);
+        else if (cg_erf_wide)
             cg_erf_avx2(x, y, m);
         else
             cg_erf_sse(x, y, m);
@@ -1984,9 +2011,10 @@ cdef extern from *:
     }
     static void cg_exp_many4(const double *x, double *y, int m)
     {
-        if (cg_erf_wide < 0) {
-            __builtin_cpu_init();
-            cg_erf_wide = __builtin_cpu_supports("avx2") != 0;
+        cg_erf_init();
+        if (cg_erf_wide == 2 && m % 8 == 0) {
+            cg_exp_avx512(x, y, m);
+            return;
         }
         if (cg_erf_wide) {
             cg_exp_avx2(x, y, m);
