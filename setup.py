@@ -21,8 +21,9 @@ omp = ["-fopenmp"] if OPENMP else []
 
 
 def _has_vector_erf():
-    """glibc's libmvec with the vector erf (glibc >= 2.35, x86-64): the CG kernels' Gaussian
-    uses it where present (PYDPM_MVEC=0 turns it off)."""
+    """glibc's libmvec with the vector erf and exp (glibc >= 2.35, x86-64; SSE2, AVX2 and
+    AVX-512 forms): the CG kernels' Gaussian uses them where present (PYDPM_MVEC=0 turns it
+    off)."""
     import ctypes
     import ctypes.util
     import platform
@@ -35,7 +36,8 @@ def _has_vector_erf():
         lib = ctypes.CDLL(name)
     except OSError:
         return False
-    return all(hasattr(lib, f) for f in ("_ZGVbN2v_erf", "_ZGVdN4v_erf"))
+    return all(hasattr(lib, f) for f in ("_ZGVbN2v_erf", "_ZGVdN4v_erf", "_ZGVeN8v_erf",
+                                         "_ZGVbN2v_exp", "_ZGVdN4v_exp", "_ZGVeN8v_exp"))
 
 
 MVEC = _has_vector_erf()
