@@ -203,16 +203,19 @@ def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True, law="linear")
         keys = [k for k in LABELS if k in r]
         fig, ax = plt.subplots(figsize=(8, 3.6))
         vals = [100 * r["fraction_" + k] for k in keys]
-        ax.barh(range(len(keys)), vals, color=["0.6" if k == "record" else
-                                               ("C3" if k == "python" else "C0")
-                                               for k in keys])
+        # the quartiles of the per-round ratios as error bars
+        err = np.array([[v - 100 * r["quartiles_" + k][0], 100 * r["quartiles_" + k][1] - v]
+                        for k, v in zip(keys, vals)]).T
+        ax.barh(range(len(keys)), vals, xerr=err, capsize=3, ecolor="0.3",
+                color=["0.6" if k == "record" else ("C3" if k == "python" else "C0")
+                       for k in keys])
         ax.axvline(20, color="k", ls="--", lw=1)
-        ax.text(21, len(keys) - 0.6, "target 20 %", fontsize=8)
         ax.set_yticks(range(len(keys)), [LABELS[k] for k in keys], fontsize=8)
         ax.invert_yaxis()
         for i, v in enumerate(vals):
-            ax.text(v + 1, i, f"{v:+.0f} %", va="center", fontsize=8)
-        ax.set_xlabel("extra CPU time per step (% of a step without CG)")
+            ax.text(max(v, v + err[1, i]) + 1, i, f"{v:+.0f} %", va="center", fontsize=8)
+        ax.set_xlabel("extra CPU time per step, % of a step without CG (median and quartiles "
+                      "of the rounds; dashed: the 20 % target)", fontsize=8)
         ax.set_title(f"runtime CG every step: {r['n']} particles ({law} law), Z grid of "
                      f"{npoints} points (step {1e3 * r['step']:.1f} ms)", fontsize=9)
         fig.tight_layout()

@@ -1889,6 +1889,30 @@ cdef extern from *:
         return 0;
     }
 
+    /* The Gaussian's exact classification of the points in reach of a particle at z: i0 the
+       first with z_g - z > -c, i1 the first after it with z_g - z >= c (each from its estimate,
+       corrected with the same comparisons: z_g - z grows with g) */
+    static inline __attribute__((always_inline)) void cg_gauss_reach(
+        double z, double gmin, double gh, double ih, int G, double c, int *i0p, int *i1p)
+    {
+        const double s = (z - c - gmin) * ih;
+        int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
+        while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
+            i0--;
+        while (i0 < G && gmin + i0 * gh - z <= -c)
+            i0++;
+        const double s1 = (z + c - gmin) * ih;
+        int i1 = s1 <= 0.0 ? 0 : (s1 >= G ? G : (int)s1 + ((double)(int)s1 < s1));
+        if (i1 < i0)
+            i1 = i0;
+        while (i1 > i0 && gmin + (i1 - 1) * gh - z >= c)
+            i1--;
+        while (i1 < G && gmin + i1 * gh - z < c)
+            i1++;
+        *i0p = i0;
+        *i1p = i1;
+    }
+
     /* The Gaussian's particle part without contact sums (density, momentum, momentum flux,
        number and volume; nk <= 12): every particle's values times phi on the grid points with
        |z_g - z| < c (classified exactly), phi by the product recurrence of exp, into rows of nw
@@ -1904,15 +1928,8 @@ cdef extern from *:
             const double z = x[3 * k + dz];
             double vals[12];
             cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k], vals);
-            double s = (z - c - gmin) * ih;
-            int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
-            while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
-                i0--;
-            while (i0 < G && gmin + i0 * gh - z <= -c)
-                i0++;
-            int i1 = i0;
-            while (i1 < G && gmin + i1 * gh - z < c)
-                i1++;
+            int i0, i1;
+            cg_gauss_reach(z, gmin, gh, ih, G, c, &i0, &i1);
             if (i1 <= i0)
                 continue;
             const double u = gmin + i0 * gh - z;
@@ -2049,6 +2066,43 @@ cdef extern from *:
        cg_gauss_particles). skey, sord (n ints), se, sy (n doubles), scnt ((G + 1) (CG_GM + 1)
        + 1 ints) are scratch. */
     #define CG_GM 8
+    /* particle k's phi-weighted values added to a bucket's sums a0, a1 on its M points */
+    static inline __attribute__((always_inline)) void cg_gauss_values_add(
+        const int M, int k, const double *__restrict v, const double *__restrict mass,
+        const double *__restrict r, const double *__restrict se, const double *__restrict sy,
+        cg_v8 *__restrict a0, cg_v4 *__restrict a1)
+    {
+        double vals[12];
+        cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k], vals);
+        const cg_v8 V0 = {vals[0], vals[1], vals[2], vals[3], vals[4], vals[5], vals[6],
+                          vals[7]};
+        const cg_v4 V1 = {vals[8], vals[9], vals[10], vals[11]};
+        const double y = sy[k];
+        double wq = se[k];
+        for (int o = 0; o < M; o++) {
+            const cg_v8 P = {wq, wq, wq, wq, wq, wq, wq, wq};
+            const cg_v4 P4 = {wq, wq, wq, wq};
+            a0[o] += P * V0;
+            a1[o] += P4 * V1;
+            wq *= y;
+        }
+    }
+
+    /* a bucket's value sums times C_o into its rows i0 .. i0 + M - 1 of W */
+    static inline __attribute__((always_inline)) void cg_gauss_values_flush(
+        const int M, double *__restrict W, int nw, int i0, int nk, const double *__restrict Cn,
+        const cg_v8 *__restrict a0, const cg_v4 *__restrict a1)
+    {
+        for (int o = 0; o < M; o++) {
+            double *__restrict row = W + (Py_ssize_t)(i0 + o) * nw;
+            double t[12];
+            cg_st8(t, a0[o]);
+            cg_st4(t + 8, a1[o]);
+            for (int m = 0; m < nk; m++)
+                row[m] += Cn[o] * t[m];
+        }
+    }
+
     static inline __attribute__((always_inline)) void cg_gauss_bucket(
         const int M, int p, int e_, const int *__restrict sord, const double *__restrict v,
         const double *__restrict mass, const double *__restrict r, const double *__restrict se,
@@ -2065,29 +2119,88 @@ cdef extern from *:
             const int k = sord[s];
             if (s + CG_PF < e_)
                 __builtin_prefetch(v + 3 * sord[s + CG_PF]);
-            double vals[12];
-            cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k], vals);
-            const cg_v8 V0 = {vals[0], vals[1], vals[2], vals[3], vals[4], vals[5], vals[6],
-                              vals[7]};
-            const cg_v4 V1 = {vals[8], vals[9], vals[10], vals[11]};
-            const double y = sy[k];
-            double wq = se[k];
-            for (int o = 0; o < M; o++) {
-                const cg_v8 P = {wq, wq, wq, wq, wq, wq, wq, wq};
-                const cg_v4 P4 = {wq, wq, wq, wq};
-                a0[o] += P * V0;
-                a1[o] += P4 * V1;
-                wq *= y;
+            cg_gauss_values_add(M, k, v, mass, r, se, sy, a0, a1);
+        }
+        cg_gauss_values_flush(M, W, nw, i0, nk, Cn, a0, a1);
+    }
+
+    /* The sorted Gaussian kernels' first passes: every particle's key i0 (CG_GM + 1) + m
+       (points i0 .. i0 + m - 1 in reach), se = e = exp(-aa t^2) and sy = y = exp(2 aa gh t)
+       with t = z - z_i0 (vector exp in blocks of 8), and Cn[o] = norm exp(-aa (o gh)^2).
+       Returns 1 (a NaN, or more than CG_GM points in reach: the caller takes the per-point
+       form) or 0. */
+    static inline __attribute__((always_inline)) int cg_gauss_keys(
+        int n, const double *__restrict x, int dz, double gmin, double gh, double ih, int G,
+        double c, double aa, double norm, int *__restrict skey, double *__restrict se,
+        double *__restrict sy, double *__restrict Cn)
+    {
+        const int A = CG_GM + 1;
+        for (int o = 0; o < CG_GM; o++)
+            Cn[o] = norm * exp(-aa * (o * gh) * (o * gh));
+        for (int k = 0; k < n; k++) {
+            const double z = x[3 * k + dz];
+            if (z != z)
+                return 1;
+            int i0, i1;
+            cg_gauss_reach(z, gmin, gh, ih, G, c, &i0, &i1);
+            if (i1 - i0 > CG_GM)
+                return 1;
+            skey[k] = i0 * A + (i1 - i0);
+            se[k] = z - (gmin + i0 * gh);
+        }
+        double ea[8], ya[8];
+        for (int k0 = 0; k0 < n; k0 += 8) {
+            const int k1 = k0 + 8 < n ? k0 + 8 : n;
+            for (int k = k0; k < k0 + 8; k++) {
+                const double t = k < k1 ? se[k] : 0.0;
+                ea[k - k0] = -aa * t * t;
+                ya[k - k0] = 2.0 * aa * gh * t;
+            }
+            cg_exp_many4(ea, ea, 8);
+            cg_exp_many4(ya, ya, 8);
+            for (int k = k0; k < k1; k++) {
+                se[k] = ea[k - k0];
+                sy[k] = ya[k - k0];
             }
         }
-        for (int o = 0; o < M; o++) {
-            double *__restrict y = W + (Py_ssize_t)(i0 + o) * nw;
-            double t[12];
-            cg_st8(t, a0[o]);
-            cg_st4(t + 8, a1[o]);
-            for (int m = 0; m < nk; m++)
-                y[m] += Cn[o] * t[m];
+        return 0;
+    }
+
+    /* The walk over the sorted buckets (keys i0 A + m, runs p .. e_ - 1 of sord, nin in all):
+       BUCKET(MM) with the number of points MM a constant in each copy */
+    #define CG_GAUSS_WALK(BUCKET)                                                          \
+        for (int p = 0; p < nin;) {                                                        \
+            const int key = skey[sord[p]], e_ = scnt[key];                                 \
+            const int i0 = key / A, m = key % A;                                           \
+            switch (m) {                                                                   \
+            case 1: BUCKET(1); break;                                                      \
+            case 2: BUCKET(2); break;                                                      \
+            case 3: BUCKET(3); break;                                                      \
+            case 4: BUCKET(4); break;                                                      \
+            case 5: BUCKET(5); break;                                                      \
+            case 6: BUCKET(6); break;                                                      \
+            case 7: BUCKET(7); break;                                                      \
+            case 8: BUCKET(8); break;                                                      \
+            }                                                                              \
+            p = e_;                                                                        \
         }
+
+    /* The particles with a point in reach counting-sorted by key into sord; then scnt[key] is
+       the end of key's run. Returns their number. */
+    static inline __attribute__((always_inline)) int cg_gauss_sort(
+        int n, int G, const int *__restrict skey, int *__restrict sord, int *__restrict scnt)
+    {
+        const int A = CG_GM + 1, nbk = (G + 1) * A;
+        __builtin_memset(scnt, 0, (size_t)(nbk + 1) * sizeof(int));
+        for (int k = 0; k < n; k++)
+            if (skey[k] % A)
+                scnt[skey[k] + 1]++;
+        for (int key = 0; key < nbk; key++)
+            scnt[key + 1] += scnt[key];
+        for (int k = 0; k < n; k++)
+            if (skey[k] % A)
+                sord[scnt[skey[k]]++] = k;
+        return scnt[nbk];
     }
 
     CG_CLONES
@@ -2099,72 +2212,14 @@ cdef extern from *:
                                double *__restrict se, double *__restrict sy,
                                int *__restrict scnt)
     {
-        const int A = CG_GM + 1, nbk = (G + 1) * A;
+        const int A = CG_GM + 1;
         double Cn[CG_GM];
-        for (int o = 0; o < CG_GM; o++)
-            Cn[o] = norm * exp(-aa * (o * gh) * (o * gh));
-        __builtin_memset(scnt, 0, (size_t)(nbk + 1) * sizeof(int));
-        double ea[8], ya[8];
-        for (int k0 = 0; k0 < n; k0 += 8) {
-            const int k1 = k0 + 8 < n ? k0 + 8 : n;
-            for (int k = k0; k < k0 + 8; k++) {
-                ea[k - k0] = 0.0;
-                ya[k - k0] = 0.0;
-            }
-            for (int k = k0; k < k1; k++) {
-                const double z = x[3 * k + dz];
-                if (z != z)
-                    return 2;
-                double s = (z - c - gmin) * ih;
-                int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
-                while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
-                    i0--;
-                while (i0 < G && gmin + i0 * gh - z <= -c)
-                    i0++;
-                /* the first point out of reach above (as in cg_gauss_sums_sorted) */
-                const double s1 = (z + c - gmin) * ih;
-                int i1 = s1 <= 0.0 ? 0 : (s1 >= G ? G : (int)s1 + ((double)(int)s1 < s1));
-                if (i1 < i0)
-                    i1 = i0;
-                while (i1 > i0 && gmin + (i1 - 1) * gh - z >= c)
-                    i1--;
-                while (i1 < G && gmin + i1 * gh - z < c)
-                    i1++;
-                const int m = i1 - i0;
-                if (m > CG_GM)
-                    return 1;
-                const double t = z - (gmin + i0 * gh);
-                skey[k] = m > 0 ? i0 * A + m : -1;
-                ea[k - k0] = -aa * t * t;
-                ya[k - k0] = 2.0 * aa * gh * t;
-                if (m > 0)
-                    scnt[i0 * A + m + 1]++;
-            }
-            cg_exp_many4(ea, ea, 8);
-            cg_exp_many4(ya, ya, 8);
-            for (int k = k0; k < k1; k++) {
-                se[k] = ea[k - k0];
-                sy[k] = ya[k - k0];
-            }
-        }
-        for (int key = 0; key < nbk; key++)
-            scnt[key + 1] += scnt[key];
-        const int nin = scnt[nbk];
-        for (int k = 0; k < n; k++)
-            if (skey[k] >= 0)
-                sord[scnt[skey[k]]++] = k;
-        /* now scnt[key] is the end of key's run in sord */
-        int p = 0;
-        while (p < nin) {
-            const int key = skey[sord[p]], e_ = scnt[key];
-            const int i0 = key / A, m = key % A;
-            switch (m) {
-    #define CG_GB(MM) case MM: cg_gauss_bucket(MM, p, e_, sord, v, mass, r, se, sy, W, nw, i0, nk, Cn); break;
-            CG_GB(1) CG_GB(2) CG_GB(3) CG_GB(4) CG_GB(5) CG_GB(6) CG_GB(7) CG_GB(8)
+        if (cg_gauss_keys(n, x, dz, gmin, gh, ih, G, c, aa, norm, skey, se, sy, Cn))
+            return 1;
+        const int nin = cg_gauss_sort(n, G, skey, sord, scnt);
+    #define CG_GB(MM) cg_gauss_bucket(MM, p, e_, sord, v, mass, r, se, sy, W, nw, i0, nk, Cn)
+        CG_GAUSS_WALK(CG_GB)
     #undef CG_GB
-            }
-            p = e_;
-        }
         return 0;
     }
 
@@ -2195,15 +2250,8 @@ cdef extern from *:
             bv[9] = 0.0;
             for (int m = 0; m < pw; m++)
                 b[m] = 0.0;
-            double s = (z - c - gmin) * ih;
-            int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
-            while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
-                i0--;
-            while (i0 < G && gmin + i0 * gh - z <= -c)
-                i0++;
-            int i1 = i0;
-            while (i1 < G && gmin + i1 * gh - z < c)
-                i1++;
+            int i0, i1;
+            cg_gauss_reach(z, gmin, gh, ih, G, c, &i0, &i1);
             for (int m = 0; m < 9; m++)
                 sat[9 * i1 + m] += bv[m];
             if (i1 <= i0)
@@ -2270,11 +2318,7 @@ cdef extern from *:
                 __builtin_prefetch(B + (Py_ssize_t)pw * kp + 8, 1);
             }
             const double z = x[3 * k + dz];
-            double vals[12];
-            cg_particle_values(mass[k], v[3 * k], v[3 * k + 1], v[3 * k + 2], r[k], vals);
-            const cg_v8 V0 = {vals[0], vals[1], vals[2], vals[3], vals[4], vals[5], vals[6],
-                              vals[7]};
-            const cg_v4 V1 = {vals[8], vals[9], vals[10], vals[11]};
+            cg_gauss_values_add(M, k, v, mass, r, se, sy, a0, a1);
             double *__restrict b = B + (Py_ssize_t)pw * k;
             const cg_v8 BV = cg_ld8(b);
             const double b8 = b[8];
@@ -2286,14 +2330,7 @@ cdef extern from *:
             for (int o = 0; o < M; o++)
                 ua[o] = fabs(zg[o] - z) * sq;
             cg_erf_many(ua, ea, M);
-            const double y = sy[k];
-            double wq = se[k];
             for (int o = 0; o < M; o++) {
-                const cg_v8 P = {wq, wq, wq, wq, wq, wq, wq, wq};
-                const cg_v4 P4 = {wq, wq, wq, wq};
-                a0[o] += P * V0;
-                a1[o] += P4 * V1;
-                wq *= y;
                 const double ps = gc * ea[o];
                 const double ph = zg[o] - z >= 0.0 ? norm * (half + ps) : norm * (half - ps);
                 const cg_v8 PH = {ph, ph, ph, ph, ph, ph, ph, ph};
@@ -2301,13 +2338,10 @@ cdef extern from *:
                 b1[o] += ph * b8;
             }
         }
+        cg_gauss_values_flush(M, W, nw, i0, nk, Cn, a0, a1);
         for (int o = 0; o < M; o++) {
             double *__restrict row = W + (Py_ssize_t)(i0 + o) * nw;
-            double t[12];
-            cg_st8(t, a0[o]);
-            cg_st4(t + 8, a1[o]);
-            for (int m = 0; m < nk; m++)
-                row[m] += Cn[o] * t[m];
+            double t[8];
             cg_st8(t, b0[o]);
             for (int m = 0; m < 8; m++)
                 row[acs + m] += t[m];
@@ -2328,54 +2362,10 @@ cdef extern from *:
                                     int *__restrict sord, double *__restrict se,
                                     double *__restrict sy, int *__restrict scnt)
     {
-        const int A = CG_GM + 1, nbk = (G + 1) * A;
+        const int A = CG_GM + 1;
         double Cn[CG_GM];
-        for (int o = 0; o < CG_GM; o++)
-            Cn[o] = norm * exp(-aa * (o * gh) * (o * gh));
-        __builtin_memset(scnt, 0, (size_t)(nbk + 1) * sizeof(int));
-        /* the keys first (nothing written if a particle has too many points in reach) */
-        for (int k = 0; k < n; k++) {
-            const double z = x[3 * k + dz];
-            if (z != z)
-                return 1;
-            double s = (z - c - gmin) * ih;
-            int i0 = s <= 0.0 ? 0 : (s >= G ? G : (int)s + ((double)(int)s < s));
-            while (i0 > 0 && gmin + (i0 - 1) * gh - z > -c)
-                i0--;
-            while (i0 < G && gmin + i0 * gh - z <= -c)
-                i0++;
-            /* the first point out of reach above, as the scan from i0 finds it: from the
-               ceiling of its estimate, corrected with the same comparison (z_g - z grows
-               with g) */
-            const double s1 = (z + c - gmin) * ih;
-            int i1 = s1 <= 0.0 ? 0 : (s1 >= G ? G : (int)s1 + ((double)(int)s1 < s1));
-            if (i1 < i0)
-                i1 = i0;
-            while (i1 > i0 && gmin + (i1 - 1) * gh - z >= c)
-                i1--;
-            while (i1 < G && gmin + i1 * gh - z < c)
-                i1++;
-            const int m = i1 - i0;
-            if (m > CG_GM)
-                return 1;
-            skey[k] = i0 * A + m;
-            se[k] = z - (gmin + i0 * gh);
-        }
-        double ea[8], ya[8];
-        for (int k0 = 0; k0 < n; k0 += 8) {
-            const int k1 = k0 + 8 < n ? k0 + 8 : n;
-            for (int k = k0; k < k0 + 8; k++) {
-                const double t = k < k1 ? se[k] : 0.0;
-                ea[k - k0] = -aa * t * t;
-                ya[k - k0] = 2.0 * aa * gh * t;
-            }
-            cg_exp_many4(ea, ea, 8);
-            cg_exp_many4(ya, ya, 8);
-            for (int k = k0; k < k1; k++) {
-                se[k] = ea[k - k0];
-                sy[k] = ya[k - k0];
-            }
-        }
+        if (cg_gauss_keys(n, x, dz, gmin, gh, ih, G, c, aa, norm, skey, se, sy, Cn))
+            return 1;
         for (int k = 0; k < n; k++) {
             if (skey[k] % A == 0) {
                 /* no point in reach: only the saturated Phi beyond (at i0 = i1) */
@@ -2385,27 +2375,14 @@ cdef extern from *:
                     sat[9 * i0 + m] += b[m];
                 for (int m = 0; m < pw; m++)
                     b[m] = 0.0;
-                continue;
             }
-            scnt[skey[k] + 1]++;
         }
-        for (int key = 0; key < nbk; key++)
-            scnt[key + 1] += scnt[key];
-        const int nin = scnt[nbk];
-        for (int k = 0; k < n; k++)
-            if (skey[k] % A)
-                sord[scnt[skey[k]]++] = k;
-        int p = 0;
-        while (p < nin) {
-            const int key = skey[sord[p]], e_ = scnt[key];
-            const int i0 = key / A, m = key % A;
-            switch (m) {
-    #define CG_GSB(MM) case MM: cg_gauss_sums_bucket(MM, p, e_, sord, x, dz, v, mass, r, se, sy, W, nw, acs, B, pw, sat, i0, nk, Cn, gmin, gh, norm, half, gc, sq); break;
-            CG_GSB(1) CG_GSB(2) CG_GSB(3) CG_GSB(4) CG_GSB(5) CG_GSB(6) CG_GSB(7) CG_GSB(8)
+        const int nin = cg_gauss_sort(n, G, skey, sord, scnt);
+    #define CG_GSB(MM) cg_gauss_sums_bucket(MM, p, e_, sord, x, dz, v, mass, r, se, sy, W, nw,  \
+                                            acs, B, pw, sat, i0, nk, Cn, gmin, gh, norm, half, \
+                                            gc, sq)
+        CG_GAUSS_WALK(CG_GSB)
     #undef CG_GSB
-            }
-            p = e_;
-        }
         return 0;
     }
 
@@ -2594,6 +2571,15 @@ cdef int poly_chunk(AccState* s, const CGView* vw, int k0, int k1, int second, d
                              s.stt + k0, s.scnt2 if second else s.scnt)
 
 
+cdef void free_second_set(AccState* s) noexcept nogil:
+    free(s.M2)
+    free(s.used2)
+    free(s.scnt2)
+    s.M2 = NULL
+    s.used2 = NULL
+    s.scnt2 = NULL
+
+
 cdef bint second_set(AccState* s) noexcept nogil:
     # the second moment set (threaded engines), allocated on first use
     cdef Py_ssize_t nbk = (s.G + 1) * s.A1 * s.A1
@@ -2603,12 +2589,7 @@ cdef bint second_set(AccState* s) noexcept nogil:
     s.used2 = <unsigned char*>calloc(nbk, 1)
     s.scnt2 = <int*>calloc(nbk + 1, sizeof(int))
     if s.M2 == NULL or s.used2 == NULL or s.scnt2 == NULL:
-        free(s.M2)
-        free(s.used2)
-        free(s.scnt2)
-        s.M2 = NULL
-        s.used2 = NULL
-        s.scnt2 = NULL
+        free_second_set(s)
         return False
     return True
 
@@ -3312,12 +3293,7 @@ cdef class Accumulator:
         self.s.error = 0
         self.s.seconds = 0.0
         self.s.ncap = 0
-        free(self.s.M2)
-        free(self.s.used2)
-        free(self.s.scnt2)
-        self.s.M2 = NULL
-        self.s.used2 = NULL
-        self.s.scnt2 = NULL
+        free_second_set(&self.s)
         self.s.mass = NULL
         self.s.acc = NULL
         self.s.gidx = NULL
@@ -3327,12 +3303,7 @@ cdef class Accumulator:
         self.s.sy = NULL
 
     def __dealloc__(self):
-        free(self.s.M2)
-        free(self.s.used2)
-        free(self.s.scnt2)
-        self.s.M2 = NULL
-        self.s.used2 = NULL
-        self.s.scnt2 = NULL
+        free_second_set(&self.s)
         if self.s.direct != NULL:
             free(self.s.direct)
             self.s.direct = NULL

@@ -46,10 +46,15 @@ Polynomial functions (Lucy, linear, Heaviside) accumulate per *bucket* of partic
 grid point at or above, same first point within reach below and above) the moments
 ``sum value * t^q`` (``t`` = height above the bucket's grid point; q < 5 for particle values,
 q < 6 for the contact sums weighted with the non-compact cumulative function Phi), exactly, in
-a C kernel with an AVX2 + FMA clone; the grid values follow from the moments when read, so an
-evaluation costs O(particles + contacts) independent of the grid. The Gaussian scatters each
-particle on the grid points within reach (a product recurrence for exp, erf for Phi) plus the
-steps of the contact lines. Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) are
+a C kernel with AVX-512 and AVX2 + FMA clones, the particles counting-sorted by bucket so that
+each bucket's sums are made in registers; the grid values follow from the moments when read,
+so an evaluation costs O(particles + contacts) independent of the grid. The Gaussian sorts the
+particles by their points in reach (up to 8 of them; beyond, each particle is scattered per
+point): the weights on a bucket's points are norm C_o e y^o (C_o = exp(-(o h)^2 / 2 w^2),
+e and y two exps per particle, vector exp) and Phi comes from a vector erf per particle, each
+bucket's sums added to its rows once. On threaded engines the particle kernel (polynomial
+functions) and the engine's pair-sum pass run on two fixed halves in parallel (the same result
+for any thread count). Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) are
 scattered directly (Lucy: the midpoint rule with its second-order term; else the exact line
 integral), wall contacts with the exact line integrals. The time average equals the mean of
 :meth:`CG.evaluate` on every evaluated step's ``sim.contacts()`` to round-off
