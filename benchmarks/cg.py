@@ -25,7 +25,8 @@ rounds of its CPU time over theirs): the light contact records and
 hook call alone, density/velocity/kinetic stress, plus contact stress, all fields, and the
 Python-level path for comparison; writes ``docs/charts/cg_runtime.png``. With ``--hertz`` the
 same on the scene with Hertz contacts and Mindlin friction (the engine's generic pair loop, a
-step about 2.5 times as long), ``docs/charts/cg_runtime_hertz.png``.
+step about 2.5 times as long), ``docs/charts/cg_runtime_hertz.png``. With ``--threads N`` on N
+engine threads, wall time (``docs/charts/cg_runtime_threadsN.png``, or ``_hertz_threadsN``).
 """
 from __future__ import annotations
 
@@ -174,14 +175,16 @@ LABELS = {"record": "pair sums + hook only (nothing accumulated)",
           "python": "Python path (compiled=False), all fields"}
 
 
-def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True, law="linear"):
+def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True, law="linear", threads=0):
     from pydpm.cg import runtime as rt
 
-    r = rt.benchmark(n=n, npoints=npoints, rounds=rounds, steps=steps, law=law)
+    r = rt.benchmark(n=n, npoints=npoints, rounds=rounds, steps=steps, law=law,
+                     threads=threads)
     print(f"runtime CG ({law} law): {r['n']} particles, {r['contacts_count']} contacts, "
           f"{r['wall_contacts_count']} wall contacts, Z grid of {npoints} points, cutoff 2 mm "
           f"(one diameter; Gaussian width 2/3 mm), evaluated every step, time-averaged "
-          f"(compiled accumulation in the engine's step loop)")
+          f"(compiled accumulation in the engine's step loop)" +
+          (f"; {threads} threads, wall time" if threads else "; serial, CPU time"))
     print(f"  time step without CG {1e3 * r['step']:8.3f} ms   (ms: the least over {rounds} rounds; "
           f"%: the median over the rounds of each block against the blocks without CG on either "
           f"side, [quartiles])")
@@ -214,13 +217,17 @@ def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True, law="linear")
         ax.invert_yaxis()
         for i, v in enumerate(vals):
             ax.text(max(v, v + err[1, i]) + 1, i, f"{v:+.0f} %", va="center", fontsize=8)
-        ax.set_xlabel("extra CPU time per step, % of a step without CG (median and quartiles "
+        what = f"wall time on {threads} threads" if threads else "CPU time"
+        ax.set_xlabel(f"extra {what} per step, % of a step without CG (median and quartiles "
                       "of the rounds; dashed: the 20 % target)", fontsize=8)
         ax.set_title(f"runtime CG every step: {r['n']} particles ({law} law), Z grid of "
-                     f"{npoints} points (step {1e3 * r['step']:.1f} ms)", fontsize=9)
+                     f"{npoints} points (step {1e3 * r['step']:.1f} ms"
+                     f"{f', {threads} threads' if threads else ''})", fontsize=9)
         fig.tight_layout()
+        name = "cg_runtime" + ("" if law == "linear" else f"_{law}") + \
+            (f"_threads{threads}" if threads else "") + ".png"
         out = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs",
-                           "charts", "cg_runtime.png" if law == "linear" else f"cg_runtime_{law}.png")
+                           "charts", name)
         fig.savefig(out, dpi=110)
         print("wrote", out)
     return r
@@ -228,6 +235,9 @@ def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True, law="linear")
 
 if __name__ == "__main__":
     if "--runtime" in sys.argv[1:]:
-        runtime(law="hertz" if "--hertz" in sys.argv[1:] else "linear")
+        th = 0
+        if "--threads" in sys.argv[1:]:
+            th = int(sys.argv[sys.argv.index("--threads") + 1])
+        runtime(law="hertz" if "--hertz" in sys.argv[1:] else "linear", threads=th)
     else:
         main()

@@ -842,7 +842,7 @@ BENCH_FIELDS = ("density", "velocity", "kinetic_stress", "contact_stress")
 
 
 def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, sim=None,
-              python_path=True, law="linear"):
+              python_path=True, law="linear", threads=0):
     """Cost of runtime CG evaluated every step on a Z grid, relative to a time step.
 
     Scene :func:`benchmark_scene` with ``law`` (or ``sim``); grid ``Grid("Z", domain=sim.domain,
@@ -852,7 +852,8 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
     ``BENCH_FIELDS`` (density, velocity, kinetic and contact stress) unless said otherwise.
     The variants are run ``rounds`` times, interleaved, each for one untimed step (the
     evaluation at the start of its run) and then ``steps`` timed steps; CPU time per step
-    (``time.process_time``). Every variant's block sits between two blocks without CG, and its
+    (``time.process_time``), or with ``threads`` >= 1 (the engine's threads) wall time
+    (``time.perf_counter``: the threads' CPU times would add up). Every variant's block sits between two blocks without CG, and its
     cost is the median over the rounds of its time over the mean of those two (robust on a
     shared machine whose speed drifts: both sides of a ratio are measured within seconds, on
     the same state of the scene).
@@ -890,6 +891,9 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
         variants["python"] = RuntimeCG(grid, Lucy(cutoff), compiled=False, average="time")
     res = {k: math.inf for k in variants}
     ratios = {k: [] for k in variants if variants[k] is not None}
+    if threads:
+        sim.engine.set_threads(int(threads))
+    clock = _t.perf_counter if threads else _t.process_time
 
     def block(w):
         if w is not None:
@@ -898,9 +902,9 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
         # evaluates the current state at the start of its run (a force pass of its own),
         # which a run of many steps pays once; the timed steps are the steady state
         sim.run(steps=1, progress=False)
-        t0 = _t.process_time()
+        t0 = clock()
         sim.run(steps=steps, progress=False)
-        dt = (_t.process_time() - t0) / steps
+        dt = (clock() - t0) / steps
         if w is not None:
             sim.writers.remove(w)
         return dt
@@ -929,6 +933,7 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
         if w.compiled is not None and w.count:
             res["acc_" + name] = w.compiled.seconds / w.count
     res["n"] = sim.particles.n
+    res["threads"] = int(threads)
     c = sim.contacts()
     res["contacts_count"] = int((c["j"] >= 0).sum())
     res["wall_contacts_count"] = int((c["j"] < 0).sum())
