@@ -30,6 +30,7 @@ engine threads, wall time (``docs/charts/cg_runtime_threadsN.png``, or ``_hertz_
 """
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -198,43 +199,62 @@ def runtime(n=10_000, npoints=100, rounds=9, steps=60, chart=True, law="linear",
               f"[{100 * q0:+.0f}, {100 * q1:+.0f}]){acc}")
     print(f"target: < +20 %; Lucy (density, velocity, kinetic + contact stress): "
           f"{100 * r['fraction_lucy']:+.1f} %, Gaussian: {100 * r['fraction_gauss']:+.1f} %")
+    name = "cg_runtime" + ("" if law == "linear" else f"_{law}") + \
+        (f"_threads{threads}" if threads else "")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    os.makedirs(os.path.join(root, "benchmarks", "out"), exist_ok=True)
+    data = os.path.join(root, "benchmarks", "out", name + ".json")
+    with open(data, "w") as fh:
+        json.dump({"r": r, "law": law, "threads": threads, "npoints": npoints}, fh, indent=1)
+    print("wrote", data)
     if chart:
-        import matplotlib
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        keys = [k for k in LABELS if k in r]
-        fig, ax = plt.subplots(figsize=(8, 3.6))
-        vals = [100 * r["fraction_" + k] for k in keys]
-        # the quartiles of the per-round ratios as error bars
-        err = np.array([[v - 100 * r["quartiles_" + k][0], 100 * r["quartiles_" + k][1] - v]
-                        for k, v in zip(keys, vals)]).T
-        ax.barh(range(len(keys)), vals, xerr=err, capsize=3, ecolor="0.3",
-                color=["0.6" if k == "record" else ("C3" if k == "python" else "C0")
-                       for k in keys])
-        ax.axvline(20, color="k", ls="--", lw=1)
-        ax.set_yticks(range(len(keys)), [LABELS[k] for k in keys], fontsize=8)
-        ax.invert_yaxis()
-        for i, v in enumerate(vals):
-            ax.text(max(v, v + err[1, i]) + 1, i, f"{v:+.0f} %", va="center", fontsize=8)
-        what = f"wall time on {threads} threads" if threads else "CPU time"
-        ax.set_xlabel(f"extra {what} per step, % of a step without CG (median and quartiles "
-                      "of the rounds; dashed: the 20 % target)", fontsize=8)
-        ax.set_title(f"runtime CG every step: {r['n']} particles ({law} law), Z grid of "
-                     f"{npoints} points (step {1e3 * r['step']:.1f} ms"
-                     f"{f', {threads} threads' if threads else ''})", fontsize=9)
-        fig.tight_layout()
-        name = "cg_runtime" + ("" if law == "linear" else f"_{law}") + \
-            (f"_threads{threads}" if threads else "") + ".png"
-        out = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs",
-                           "charts", name)
-        fig.savefig(out, dpi=110)
-        print("wrote", out)
+        runtime_chart(data)
     return r
 
 
+def runtime_chart(data):
+    """The chart of a runtime run from its numbers (benchmarks/out/cg_runtime*.json):
+    ``python benchmarks/cg.py --runtime-chart FILE`` redraws it without measuring again."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(data) as fh:
+        d = json.load(fh)
+    r, law, threads, npoints = d["r"], d["law"], d["threads"], d["npoints"]
+    keys = [k for k in LABELS if k in r]
+    fig, ax = plt.subplots(figsize=(9, 3.9))
+    vals = [100 * r["fraction_" + k] for k in keys]
+    # the quartiles of the per-round ratios as error bars
+    err = np.array([[v - 100 * r["quartiles_" + k][0], 100 * r["quartiles_" + k][1] - v]
+                    for k, v in zip(keys, vals)]).T
+    ax.barh(range(len(keys)), vals, xerr=err, capsize=3, ecolor="0.3",
+            color=["0.6" if k == "record" else ("C3" if k == "python" else "C0")
+                   for k in keys])
+    ax.axvline(20, color="k", ls="--", lw=1)
+    ax.set_yticks(range(len(keys)), [LABELS[k] for k in keys], fontsize=8)
+    ax.invert_yaxis()
+    for i, v in enumerate(vals):
+        ax.text(max(v, v + err[1, i]) + 1, i, f"{v:+.0f} %", va="center", fontsize=8)
+    ax.set_xlim(0, 1.12 * max(max(vals[i] + err[1, i] for i in range(len(vals))), 25))
+    what = f"wall time on {threads} threads" if threads else "CPU time"
+    ax.set_xlabel(f"extra {what} per step, % of a step without CG\n(median and quartiles of "
+                  "the rounds; dashed: the 20 % target)", fontsize=8)
+    ax.set_title(f"runtime CG every step: {r['n']} particles ({law} law), Z grid of "
+                 f"{npoints} points\n(step {1e3 * r['step']:.2f} ms"
+                 f"{f', {threads} threads' if threads else ', serial'})", fontsize=9)
+    fig.tight_layout()
+    name = os.path.splitext(os.path.basename(data))[0]
+    out = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs",
+                       "charts", name + ".png")
+    fig.savefig(out, dpi=110)
+    print("wrote", out)
+
+
 if __name__ == "__main__":
-    if "--runtime" in sys.argv[1:]:
+    if "--runtime-chart" in sys.argv[1:]:
+        runtime_chart(sys.argv[sys.argv.index("--runtime-chart") + 1])
+    elif "--runtime" in sys.argv[1:]:
         th = 0
         if "--threads" in sys.argv[1:]:
             th = int(sys.argv[sys.argv.index("--threads") + 1])
