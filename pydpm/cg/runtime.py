@@ -70,15 +70,16 @@ gradients, ``every`` in seconds, MPI): on the trigger, one compiled nogil pass
 the grid points between its ends); selections and cylindrical grids use the general
 :meth:`CG.evaluate` on ``sim.contacts()``.
 
-Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 1.7-2.9 x 10^4 contacts, Z grid of
+Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 2.3 x 10^4 contacts, Z grid of
 100 points, cutoff one diameter, every step, steady state (the evaluation at the start of a run
-excluded), CPU time on the shared 2-core development machine, four invocations in session 10;
-a time step 0.85-1.2 ms, the ratios vary by ~+-5 points between invocations): the pair sums and
-the hook call alone +12..22 % (session 9, sums inside the pair loop: +29..31 %); Lucy with
-density, velocity and kinetic stress +11..14 % (under the 20 % aimed at); Lucy with contact
-stress too +31..37 % (not under 20 %; session 9 +47..50 %); Lucy with every field +78..86 %;
-Gaussian +42..47 % (kinetic) and +120..128 % (with contact stress: erf per particle and grid
-point); the Python-level path with every field +299..320 %.
+excluded), CPU time on the shared 2-core development machine; each variant's block between two
+blocks without CG, the median over 9 rounds of the paired ratio; four invocations in session 11,
+a time step 0.84-0.93 ms): the pair sums and the hook call alone +16..18 %; Lucy with density,
+velocity and kinetic stress +9..11 % (under the 20 % aimed at); Lucy with contact stress too
++27..33 % (not under 20 %); Lucy with every field +54..64 %; the Gaussian +15..20 % (kinetic)
+and +70..79 % (with contact stress: an erf per particle and grid point); the Python-level path
+with every field +250..312 %. On 2 engine threads (``--threads 2``, wall time, one invocation):
+Lucy kinetic +16 %, with contact stress +42 %.
 """
 from __future__ import annotations
 
