@@ -5,6 +5,8 @@ Exactness on a real (settled) packing: the momentum balance with the inertial te
 engine's total forces), holds pointwise to round-off, also within one width of the base;
 lithostatic stress, mass integral, particle-order independence, continuity in a flow.
 """
+import math
+
 import numpy as np
 import pytest
 
@@ -402,3 +404,22 @@ def test_cg_main_command_line(saved, tmp_path):
     _hdr, cols = cg.read_stat(out2)
     assert len(cols["density"]) == 40
     assert post.cg_main([str(d / "missing.h5"), "--out", str(out2)]) != 0
+
+
+@pytest.mark.parametrize("threads", [0, 1])
+def test_the_runtime_benchmark_pairs_every_variant_with_steps_without_cg(threads):
+    # benchmarks/cg.py --runtime on a small scene: every compiled variant gets the median and
+    # quartiles of its paired ratios (quartiles around the median), a step time and its
+    # accumulation time; the scene's contacts are counted
+    from pydpm.cg import runtime as rt
+    r = rt.benchmark(n=400, npoints=20, steps=2, rounds=3, python_path=False, threads=threads)
+    names = ("record", "lucy", "lucy_kinetic", "lucy_all", "gauss", "gauss_kinetic")
+    assert r["n"] == 400 and r["threads"] == threads and r["contacts_count"] > 0
+    assert 0 < r["step"] < math.inf
+    for k in names:
+        q0, q1 = r["quartiles_" + k]
+        assert q0 <= r["fraction_" + k] <= q1, k
+        assert r["fraction_" + k] > -1.0 and 0 < r[k] < math.inf, k
+    for k in names[1:]:
+        assert r["acc_" + k] > 0, k
+    assert "python" not in r
