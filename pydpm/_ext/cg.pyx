@@ -1551,9 +1551,10 @@ cdef extern from *:
         return P;
     }
 
-    /* The bucket-sorted form of cg_poly_particles for its two common layouts: the interleaved
-       rows (inter: 10 values and 9 contact sums, 6 powers) and the kinetic rows (10 values, 5
-       powers, no contact sums). The particles are counting-sorted by bucket key (skey, stt:
+    /* The bucket-sorted form of cg_poly_particles for its three layouts (form): the
+       interleaved rows (1: 10 values and 9 contact sums, 6 powers), the kinetic rows (0: 10
+       values, 5 powers, no contact sums) and the general rows (2: CG_GEN_LANES lanes per power,
+       nk values, then 9 contact sums if B, 6 powers). The particles are counting-sorted by bucket key (skey, stt:
        key and t = z - z_bucket per particle; scnt: (G + 1) A1 A1 + 1 counters; sord: the
        order), and each bucket's sums of t^q val are made in registers over its particles and
        added to its moment row once, instead of a read-modify-write of the row (up to 960
@@ -3150,9 +3151,10 @@ cdef inline void outer_fr(const double* f, double r0, double r1, double r2,
 
 
 def set_sorted(bint on):
-    """Use the bucket-sorted form of the polynomial particle kernel (the default: each bucket's
-    moments summed in registers over its particles) or the per-particle one (``on`` False:
-    tests compare the two). Returns whether it was in use before."""
+    """Use the bucket-sorted forms of the particle kernels (the default: each bucket's sums
+    made in registers over its particles; the polynomial functions' moments, the Gaussian's
+    per-point sums) or the per-particle / per-point ones (``on`` False: tests compare the
+    two). Returns whether it was in use before."""
     return bool(cg_set_sorted(1 if on else 0))
 
 
