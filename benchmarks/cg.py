@@ -18,11 +18,11 @@ Run: ``python benchmarks/cg.py`` (writes ``benchmarks/out/cg.png`` and prints a 
 
 Runtime mode, ``python benchmarks/cg.py --runtime``: the cost of a :class:`pydpm.cg.RuntimeCG`
 (``average="time"``, evaluated every step: the compiled accumulation in the engine's step loop)
-on a Z grid of 100 points (Lucy and Gaussian of cutoff one diameter) on a 10^4-particle settled
-packing, as ``(time per step with CG) / (time per step without CG) - 1``, measured in one
+on a Z grid of 100 points (Lucy and Gaussian of cutoff one diameter) on a 10^4-particle packing
+relaxing on a base (``pydpm.cg.runtime.benchmark_scene``), as ``(time per step with CG) / (time per step without CG) - 1``, measured in one
 invocation (variants interleaved, each between two blocks without CG; the median over the
-rounds of its CPU time over theirs): the light contact records and
-hook call alone, density/velocity/kinetic stress, plus contact stress, all fields, and the
+rounds of its CPU time over theirs): the hook called before its time window
+(nothing made for it: the hook call alone), density/velocity/kinetic stress, plus contact stress, all fields, and the
 Python-level path for comparison; writes ``docs/charts/cg_runtime.png``. With ``--hertz`` the
 same on the scene with Hertz contacts and Mindlin friction (the engine's generic pair loop, a
 step about 2.5 times as long), ``docs/charts/cg_runtime_hertz.png``. With ``--threads N`` on N
@@ -167,7 +167,7 @@ def main():
     print("wrote", os.path.join(out, "cg.png"))
 
 
-LABELS = {"record": "pair sums + hook only (nothing accumulated)",
+LABELS = {"record": "before its time window (hook call only)",
           "lucy_kinetic": "Lucy: density, velocity, kinetic stress",
           "lucy": "Lucy: + contact stress",
           "lucy_all": "Lucy: all fields",

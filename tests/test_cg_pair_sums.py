@@ -143,6 +143,37 @@ def test_light_records_and_threads_give_the_same_average(fields):
         assert np.array_equal(c.data[name], d.data[name]), name
 
 
+@pytest.mark.parametrize("threads", [None, 2])
+def test_no_records_or_sums_before_the_time_window(threads):
+    # a compiled accumulator before its t_min reads nothing: the engine makes no pair sums (or
+    # records) for it and keeps its closing kick fused; inside the window the average is the
+    # one post-processing gives, and the trajectory is the one without CG
+    a, b, ref = falling(), falling(), falling()
+    if threads:
+        for s in (a, b, ref):
+            s.engine.set_threads(threads)
+    grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+    t_min = a.time + 5.5 * a.dt
+    comp = cg.RuntimeCG(grid, cg.Lucy(2e-3), every_steps=1, average="time", t_min=t_min,
+                        fields=FIELDS)
+    post = PostEachStep(comp.cg_for(b), 1, t_min)
+    a.writers[:] = [comp]
+    b.writers[:] = [post]
+    p0 = a.engine.psum_passes
+    a.run(steps=5, progress=False)
+    assert comp.compiled.sums()[1] == 0             # evaluations inside the window
+    assert a.engine.psum_passes - p0 <= 1          # at most the evaluation at the start
+    p1 = a.engine.psum_passes
+    a.run(steps=7, progress=False)
+    b.run(steps=12, progress=False)
+    ref.run(steps=12, progress=False)
+    assert comp.compiled.sums()[1] == post.count == 7
+    assert a.engine.psum_passes - p1 >= 7
+    compare(comp.average, post.mean(), 1e-12)
+    assert np.array_equal(a.particles.position, ref.particles.position)
+    assert np.array_equal(a.particles.velocity, ref.particles.velocity)
+
+
 def test_which_accumulators_read_pair_sums():
     z = cg.Grid("Z", domain=((0, 0, 0), (L, L, 0.03)), n=20)
     sim = column(n=16, seed=1)

@@ -3416,6 +3416,12 @@ cdef class Accumulator:
             accumulate(&self.s, &vw)
 
     @property
+    def t_window(self):
+        """(tmin, tmax): the engine makes no records or sums for evaluations outside it
+        (the evaluation only notes its time), and keeps its closing kick fused then."""
+        return (self.s.tmin, self.s.tmax)
+
+    @property
     def halves(self):
         """Evaluations whose particle kernel ran on two halves of the particles in parallel
         (threaded engines, at least ``set_chunk_min`` particles)."""

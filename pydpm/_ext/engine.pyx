@@ -14,7 +14,7 @@ import numpy as np
 
 from cython.parallel cimport prange
 
-from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI
+from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI, INFINITY
 from libc.string cimport memset, memcpy, memmove
 from libc.stdlib cimport malloc, realloc, free
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
@@ -401,6 +401,8 @@ cdef class Engine:
     cdef void* hook_state[CG_MAX_HOOKS]
     cdef long long hook_every[CG_MAX_HOOKS]
     cdef long long hook_last[CG_MAX_HOOKS]
+    cdef double hook_tmin[CG_MAX_HOOKS]    # the hook's time window (t_window): outside it the
+    cdef double hook_tmax[CG_MAX_HOOKS]    # hook reads nothing, so nothing is made for it
     cdef int hook_contacts[CG_MAX_HOOKS]
     cdef int hook_sums[CG_MAX_HOOKS]     # 1: the hook reads per-particle pair sums (CG_REC_PSUM)
     cdef double[:, ::1] psum, pdir
@@ -1822,11 +1824,18 @@ cdef class Engine:
         return nmax
 
     # ---- compiled CG hooks (see cg_hook.pxd)
+    cdef bint _in_window(self, int h) noexcept nogil:
+        # hook h's time window holds the time after this step (self.time, advanced by the
+        # step's first pass): the hook's own test (pydpm._ext.cg accumulate_body)
+        return self.hook_tmin[h] <= self.time <= self.hook_tmax[h]
+
     cdef bint _hooks_due(self, long long st) noexcept nogil:
-        """Some hook is called after step `st` (_call_hooks' rule)."""
+        """Some hook that reads the state is called after step `st` (_call_hooks' rule, in
+        its time window: outside it a hook only notes the time, so the closing kick may stay
+        fused into the next step's pass)."""
         cdef int h
         for h in range(self.nhook):
-            if st % self.hook_every[h] == 0 and st != self.hook_last[h]:
+            if st % self.hook_every[h] == 0 and st != self.hook_last[h] and self._in_window(h):
                 return True
         return False
 
@@ -1836,7 +1845,7 @@ cdef class Engine:
         cdef int h, rec = 0
         for h in range(self.nhook):
             if self.hook_contacts[h] and step % self.hook_every[h] == 0 and \
-                    step != self.hook_last[h]:
+                    step != self.hook_last[h] and self._in_window(h):
                 rec |= CG_REC_PSUM if self.hook_sums[h] else CG_REC_LIGHT
         return rec
 
@@ -1934,6 +1943,8 @@ cdef class Engine:
             self.hook_every[h] = ob.every
             self.hook_last[h] = ob.last_step
             self.hook_contacts[h] = 1 if ob.needs_contacts else 0
+            self.hook_tmin[h], self.hook_tmax[h] = getattr(ob, "t_window", (-INFINITY,
+                                                                             INFINITY))
         self.nhook = len(hooks)
         self.hook_owners = hooks
 
@@ -2279,6 +2290,9 @@ cdef class Engine:
                 c.pfl = &self.pfl[0, 0]
                 c.psum = NULL
                 self.psum_ok = 0
+        else:
+            # no sums this pass (e.g. the hook is before its time window): none handed on
+            self.psum_ok = 0
         cpi = c.pi
         cpj = c.pj
         cim = c.im

@@ -74,7 +74,8 @@ Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 2.3 x 10^4 contacts
 100 points, cutoff one diameter, every step, steady state (the evaluation at the start of a run
 excluded), CPU time on the shared 2-core development machine; each variant's block between two
 blocks without CG, the median over 9 rounds of the paired ratio; four invocations in session 11,
-a time step 0.84-0.93 ms): the pair sums and the hook call alone +16..18 %; Lucy with density,
+a time step 0.84-0.93 ms): the pair sums and the hook call alone +16..18 % (since then a hook
+before its time window costs nothing: the engine makes no sums for it); Lucy with density,
 velocity and kinetic stress +9..11 % (under the 20 % aimed at); Lucy with contact stress too
 +27..33 % (not under 20 %); Lucy with every field +54..64 %; the Gaussian +15..20 % (kinetic)
 and +70..79 % (with contact stress: an erf per particle and grid point); the Python-level path
@@ -859,8 +860,9 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
     shared machine whose speed drifts: both sides of a ratio are measured within seconds, on
     the same state of the scene).
 
-    Returns a dict of seconds per step (the least over the rounds): ``step`` (no CG), ``record`` (light contact records
-    and the hook call every step, nothing accumulated: an empty time window), ``lucy``,
+    Returns a dict of seconds per step (the least over the rounds): ``step`` (no CG), ``record`` (the hook called every
+    step before its time window, t_min = inf: the engine makes no records or sums for it and
+    keeps the closing kick fused, so this is the hook call alone), ``lucy``,
     ``lucy_kinetic`` (density, velocity, kinetic stress: no contacts recorded), ``lucy_all``
     (every field: also boundary stress and traction, fabric, coordination, volume fraction),
     ``gauss``, ``gauss_kinetic``, and with ``python_path`` ``python`` (the Python-level
