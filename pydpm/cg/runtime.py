@@ -73,14 +73,15 @@ the grid points between its ends); selections and cylindrical grids use the gene
 Cost (``python benchmarks/cg.py --runtime``: 10^4 particles, 2.3 x 10^4 contacts, Z grid of
 100 points, cutoff one diameter, every step, steady state (the evaluation at the start of a run
 excluded), CPU time on the shared 2-core development machine; each variant's block between two
-blocks without CG, the median over 9 rounds of the paired ratio; four invocations in session 11,
+blocks without CG, the median over 9 rounds of the paired ratio; five invocations in session 11,
 a time step 0.84-0.93 ms): the pair sums and the hook call alone +16..18 % (since then a hook
 before its time window costs nothing: the engine makes no sums for it); Lucy with density,
 velocity and kinetic stress +9..11 % (under the 20 % aimed at); Lucy with contact stress too
 +27..33 % (not under 20 %); Lucy with every field +54..64 %; the Gaussian +15..20 % (kinetic)
 and +70..79 % (with contact stress: an erf per particle and grid point); the Python-level path
-with every field +250..312 %. On 2 engine threads (``--threads 2``, wall time, one invocation):
-Lucy kinetic +16 %, with contact stress +42 %.
+with every field +233..312 %. On 2 engine threads (``--threads 2``, wall time, two
+invocations): Lucy kinetic +16..17 %, with contact stress +39..42 %; the Gaussian's kernels are
+serial (+38..49 % and +140..156 %).
 """
 from __future__ import annotations
 
