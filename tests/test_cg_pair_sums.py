@@ -319,13 +319,17 @@ def test_bucket_sorted_and_per_point_forms_of_the_gaussian_particle_kernel_agree
         assert np.abs(out[True].contact_stress).max() > 0
 
 
-@pytest.mark.parametrize("fields", [FIELDS, ("density", "velocity", "kinetic_stress"), None])
-def test_threaded_halves_of_the_particle_kernel_give_the_same_average(fields):
-    # on a threaded engine the polynomial particle kernel runs on two fixed halves of the
-    # particles in parallel, each into a moment set of its own: the same average as the
-    # serial kernel to round-off, and bit for bit the same on 1 and 2 threads
+@pytest.mark.parametrize("fname,fields", [
+    ("lucy", FIELDS), ("lucy", ("density", "velocity", "kinetic_stress")), ("lucy", None),
+    ("gauss", FIELDS), ("gauss", ("density", "velocity", "kinetic_stress"))])
+def test_threaded_halves_of_the_particle_kernel_give_the_same_average(fname, fields):
+    # on a threaded engine the particle kernel (polynomial moments, or the Gaussian's grid
+    # sums) runs on two fixed halves of the particles in parallel, each into a moment set (a
+    # grid) of its own: the same average as the serial kernel to round-off, and bit for bit
+    # the same on 1 and 2 threads
     from pydpm._ext import cg as _cg
     kw = {} if fields is None else {"fields": fields}
+    f = cg.Lucy(2e-3) if fname == "lucy" else cg.Gaussian(0.7e-3)
     had = _cg.set_chunk_min(2)              # the test scene has 120 particles
     out = {}
     try:
@@ -333,12 +337,14 @@ def test_threaded_halves_of_the_particle_kernel_give_the_same_average(fields):
             sim = falling()
             if th:
                 sim.engine.set_threads(th)
-            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
-            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", **kw)
+            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=40)
+            w = cg.RuntimeCG(grid, f, average="time", **kw)
             sim.writers[:] = [w]
             sim.run(steps=8, progress=False)
             assert w.count == 9
             assert w.compiled.halves == (9 if th else 0)
+            if fname == "gauss":
+                assert w.compiled.gauss_sorted == 9
             out[th] = w.average
     finally:
         _cg.set_chunk_min(had)

@@ -2009,6 +2009,7 @@ cdef extern from *:
                           : (__builtin_cpu_supports("avx2") != 0);
         }
     }
+    static void cg_erf_init_now(void) { cg_erf_init(); }
     static void cg_erf_many(const double *x, double *y, int m)
     {
         cg_erf_init();
@@ -2043,6 +2044,7 @@ cdef extern from *:
     }
     #define CG_MVEC 1
     #else
+    static void cg_erf_init_now(void) {}
     static void cg_erf_many(const double *x, double *y, int m)
     {
         for (int k = 0; k < m; k++)
@@ -2465,6 +2467,7 @@ cdef extern from * nogil:
                           unsigned char* used, int* skey, int* sord, double* stt, int* scnt)
     int cg_set_wide(int on)
     int cg_use_wide()
+    void cg_erf_init_now()
     int cg_set_sorted(int on)
     int cg_sorted_on()
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
@@ -2572,6 +2575,71 @@ cdef int poly_chunk(AccState* s, const CGView* vw, int k0, int k1, int second, d
                              s.stt + k0, s.scnt2 if second else s.scnt)
 
 
+cdef int gauss_chunk(AccState* s, const CGView* vw, int k0, int k1, int second, int sums,
+                     double* sat) noexcept nogil:
+    # the Gaussian's particle part on the particles k0 <= k < k1 into the time-summed grid
+    # (second: the second one): bucket-sorted, per point where a particle has more than CG_GM
+    # points in reach; sums: with the engine's pair sums (contact stress, saturated Phi into
+    # sat). Returns 1 if the sorted form ran.
+    cdef int n = k1 - k0
+    cdef double* W = s.M2 if second else s.W
+    cdef int* scnt = s.scnt2 if second else s.scnt
+    cdef double aa = 0.5 / (s.w * s.w), sq = 1.0 / (sqrt(2.0) * s.w)
+    cdef double gc = s.w * sqrt(0.5 * M_PI)
+    cdef const double* x = vw.x + 3 * k0
+    cdef const double* v = vw.v + 3 * k0
+    cdef const double* r = vw.r + k0
+    cdef const double* mass = s.mass + k0
+    cdef double* B = <double*>vw.psum + <Py_ssize_t>vw.pw * k0 if sums else NULL
+    if n <= 0:
+        return 1
+    if not sums:
+        if s.sy != NULL and cg_sorted_on() and not cg_gauss_sorted(
+                n, x, v, r, mass, s.dz, s.gmin, s.gh, s.ih, s.G, s.c, aa, s.norm, s.nk, W, NW,
+                s.skey + k0, s.sord + k0, s.stt + k0, s.sy + k0, scnt):
+            return 1
+        cg_gauss_particles(n, x, v, r, mass, s.dz, s.gmin, s.gh, s.ih, s.G, s.c, aa, s.norm,
+                           s.nk, W, NW)
+        return 0
+    if s.sy != NULL and cg_sorted_on() and not cg_gauss_sums_sorted(
+            n, x, v, r, mass, s.dz, s.gmin, s.gh, s.ih, s.G, s.c, aa, s.norm, s.nk, W, NW, AC_CS,
+            B, vw.pw, s.half, gc, sq, sat, s.skey + k0, s.sord + k0, s.stt + k0, s.sy + k0,
+            scnt):
+        return 1
+    cg_gauss_sums_particles(n, x, v, r, mass, s.dz, s.gmin, s.gh, s.ih, s.G, s.c, aa, s.norm,
+                            s.nk, W, NW, AC_CS, B, vw.pw, s.half, gc, sq, sat)
+    return 0
+
+
+cdef int gauss_particles(AccState* s, const CGView* vw, int sums, double* sat) noexcept nogil:
+    # gauss_chunk on all particles, or (threaded engines, at least cg_chunk_min particles) on
+    # two fixed halves in parallel, the second into the second grid (and its own sat, added
+    # to sat); the same sums on any number of threads. Returns 1 if the sorted form ran
+    # throughout, -1 if out of memory.
+    cdef int n = vw.n, h, ch
+    cdef int rc[2]
+    cdef double* sat2 = NULL
+    cdef int m
+    if not (vw.threads >= 1 and n >= cg_chunk_min and second_set(s)):
+        return gauss_chunk(s, vw, 0, n, 0, sums, sat)
+    if sums:
+        sat2 = <double*>calloc((s.G + 1) * 9, sizeof(double))
+        if sat2 == NULL:
+            return -1
+    cg_erf_init_now()           # the kernels' one-time machine tests, before the threads
+    h = n // 2
+    for ch in prange(2, num_threads=2 if vw.threads >= 2 else 1, schedule="static",
+                     chunksize=1):
+        rc[ch] = gauss_chunk(s, vw, 0 if ch == 0 else h, h if ch == 0 else n, ch, sums,
+                             sat if ch == 0 else sat2)
+    if sums:
+        for m in range((s.G + 1) * 9):
+            sat[m] += sat2[m]
+        free(sat2)
+    s.halves += 1
+    return 1 if (rc[0] and rc[1]) else 0
+
+
 cdef void free_second_set(AccState* s) noexcept nogil:
     free(s.M2)
     free(s.used2)
@@ -2582,13 +2650,19 @@ cdef void free_second_set(AccState* s) noexcept nogil:
 
 
 cdef bint second_set(AccState* s) noexcept nogil:
-    # the second moment set (threaded engines), allocated on first use
+    # the second moment set (threaded engines), allocated on first use; for the Gaussian a
+    # second time-summed grid (G, NW) and the counters of its sort
     cdef Py_ssize_t nbk = (s.G + 1) * s.A1 * s.A1
     if s.M2 != NULL:
         return True
-    s.M2 = <double*>calloc(nbk * s.mw, sizeof(double))
-    s.used2 = <unsigned char*>calloc(nbk, 1)
-    s.scnt2 = <int*>calloc(nbk + 1, sizeof(int))
+    if s.ftype == GAUSS:
+        s.M2 = <double*>calloc(<Py_ssize_t>s.G * NW, sizeof(double))
+        s.used2 = <unsigned char*>calloc(1, 1)
+        s.scnt2 = <int*>calloc((s.G + 1) * (CG_GM + 1) + 1, sizeof(int))
+    else:
+        s.M2 = <double*>calloc(nbk * s.mw, sizeof(double))
+        s.used2 = <unsigned char*>calloc(nbk, 1)
+        s.scnt2 = <int*>calloc(nbk + 1, sizeof(int))
     if s.M2 == NULL or s.used2 == NULL or s.scnt2 == NULL:
         free_second_set(s)
         return False
@@ -2877,13 +2951,8 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         return 1 if (psi and sums) else 0
     if ft == GAUSS and not psi and not fab:
         # bucket-sorted (cg_gauss_sorted); per particle where a particle has more than CG_GM
-        # points in reach (fine grids)
-        if s.sy == NULL or not cg_sorted_on() or cg_gauss_sorted(
-                n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W, NW, s.skey,
-                s.sord, s.stt, s.sy, s.scnt):
-            cg_gauss_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W,
-                               NW)
-        else:
+        # points in reach (fine grids); on threads in two halves
+        if gauss_particles(s, vw, 0, NULL) == 1:
             s.gsorted += 1
         return 0
     qq = exp(-2.0 * aa * gh * gh)      # the Gaussian's ratio recurrence (below)
@@ -2898,15 +2967,13 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             # in C (libmvec's vector erf where the build found it): bucket-sorted
             # (cg_gauss_sums_sorted), per particle where one has more than CG_GM points in
             # reach
-            if s.sy != NULL and cg_sorted_on() and not cg_gauss_sums_sorted(
-                    n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa, norm, nk, W, NW, AC_CS,
-                    <double*>vw.psum, vw.pw, half, gc, sq, sat, s.skey, s.sord, s.stt, s.sy,
-                    s.scnt):
+            k = gauss_particles(s, vw, 1, sat)
+            if k < 0:
+                free(sat)
+                s.error = 3
+                return 0
+            if k == 1:
                 s.gsorted += 1
-            else:
-                cg_gauss_sums_particles(n, x, v, vw.r, s.mass, dz, gmin, gh, ih, G, c, aa,
-                                        norm, nk, W, NW, AC_CS, <double*>vw.psum, vw.pw, half,
-                                        gc, sq, sat)
             n = 0                       # the particle loop below has nothing left to do
     for k in range(n):
         z = x[3 * k + dz]
@@ -3442,9 +3509,14 @@ cdef class Accumulator:
         """(time sum of the fields (G, 40) in the AC_* layout, count, sum of the times)."""
         out = np.array(self._W)
         cdef double[:, ::1] ov = out
+        cdef Py_ssize_t k
         if self.s.ftype != GAUSS:
             with nogil:
                 moments_to_grid(&self.s, &ov[0, 0])
+        elif self.s.M2 != NULL:
+            # the second grid of the Gaussian's halves (threaded engines)
+            for k in range(self.s.G * NW):
+                (&ov[0, 0])[k] += self.s.M2[k]
         return out, int(self.s.count), float(self.s.tsum)
 
     def take_times(self):

@@ -52,9 +52,8 @@ so an evaluation costs O(particles + contacts) independent of the grid. The Gaus
 particles by their points in reach (up to 8 of them; beyond, each particle is scattered per
 point): the weights on a bucket's points are norm C_o e y^o (C_o = exp(-(o h)^2 / 2 w^2),
 e and y two exps per particle, vector exp) and Phi comes from a vector erf per particle, each
-bucket's sums added to its rows once. On threaded engines the particle kernel (polynomial
-functions) and the engine's pair-sum pass run on two fixed halves in parallel (the same result
-for any thread count). Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) are
+bucket's sums added to its rows once. On threaded engines the particle kernels and the engine's
+pair-sum pass run on two fixed halves in parallel (the same result for any thread count). Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) are
 scattered directly (Lucy: the midpoint rule with its second-order term; else the exact line
 integral), wall contacts with the exact line integrals. The time average equals the mean of
 :meth:`CG.evaluate` on every evaluated step's ``sim.contacts()`` to round-off
