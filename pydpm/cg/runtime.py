@@ -78,9 +78,9 @@ before its time window costs nothing: the engine makes no sums for it); Lucy wit
 velocity and kinetic stress +9..11 % (under the 20 % aimed at); Lucy with contact stress too
 +27..33 % (not under 20 %); Lucy with every field +54..64 %; the Gaussian +15..20 % (kinetic)
 and +70..79 % (with contact stress: an erf per particle and grid point); the Python-level path
-with every field +233..312 %. On 2 engine threads (``--threads 2``, wall time, two
-invocations): Lucy kinetic +16..17 %, with contact stress +39..42 %; the Gaussian's kernels are
-serial (+38..49 % and +140..156 %).
+with every field +233..312 %. On 2 engine threads (``--threads 2``, wall time, the last
+invocation): Lucy kinetic +10 %, with contact stress +37 %, every field +72 %; the Gaussian
++21 % and +78 %.
 """
 from __future__ import annotations
 
