@@ -2576,7 +2576,7 @@ cdef class Engine:
                 na[ch], alist + lo, c.pi + lo, c.pj + lo, c.pfl + 3 * lo, c.x,
                 c.img + 3 * lo if c.img != NULL else NULL, c.anyper, c.L[0], c.L[1], c.L[2],
                 c.psum_dz, w == 18, c.psum_tol, ps, c.pdir + 11 * (c.nd if ch == 0 else lo), 0,
-                0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch)
+                1, 0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch)
         for ch in range(2):
             for r0 in range(fr[2 * ch], fr[2 * ch + 1] + 1):
                 for m in range(w):
@@ -2943,8 +2943,8 @@ cdef extern from *:
     int pydpm_psum_light_split(long na, const int* act, const int* pi, const int* pj,
                                const double* pfl, const double* x, const signed char* img,
                                int anyper, double L0, double L1, double L2, int dz, int fab,
-                               double tol, double* psum, double* pdir, int nd, long lo,
-                               long hi, double* psum2, long* fr) noexcept nogil
+                               double tol, double* psum, double* pdir, int nd, int split,
+                               long lo, long hi, double* psum2, long* fr) noexcept nogil
 
 
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:

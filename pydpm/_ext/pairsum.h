@@ -220,39 +220,39 @@ static inline long pydpm_list_active(long P, const unsigned char *__restrict pac
     return na;
 }
 
-/* pydpm_psum_light_dz with the axis and the fabric flag as constants in each copy */
+/* One chunk of the threaded engines' pass (Engine._psum_pass_split, split): the same sums,
+   with the rows outside [lo, hi) into psum2 (fr: their least and largest index, fr[1] < fr[0]
+   if none); without split the serial pass (pydpm_psum_light). The axis, the fabric flag and
+   split are constants in each copy of pydpm_psum_light_dz. */
+static int pydpm_psum_light_split(long na, const int *act, const int *pi, const int *pj,
+                                  const double *pfl, const double *x, const signed char *img,
+                                  int anyper, double L0, double L1, double L2, int dz, int fab,
+                                  double tol, double *psum, double *pdir, int nd, int split,
+                                  long lo, long hi, double *psum2, long *fr)
+{
+    fr[0] = 0x7fffffffL;
+    fr[1] = -1;
+#define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0,  \
+                                                  L1, L2, DZ, FAB, tol, psum, pdir, nd, S, lo, \
+                                                  hi, psum2, fr)
+#define PYDPM_PSL_DZ(FAB, S) (dz == 2 ? PYDPM_PSL(2, FAB, S)                                 \
+                              : (dz == 0 ? PYDPM_PSL(0, FAB, S) : PYDPM_PSL(1, FAB, S)))
+    if (split)
+        return fab ? PYDPM_PSL_DZ(1, 1) : PYDPM_PSL_DZ(0, 1);
+    return fab ? PYDPM_PSL_DZ(1, 0) : PYDPM_PSL_DZ(0, 0);
+#undef PYDPM_PSL_DZ
+#undef PYDPM_PSL
+}
+
+/* The serial pass: pydpm_psum_light_split without the split */
 static int pydpm_psum_light(long na, const int *act, const int *pi, const int *pj,
                             const double *pfl, const double *x, const signed char *img,
                             int anyper, double L0, double L1, double L2, int dz, int fab,
                             double tol, double *psum, double *pdir, int nd)
 {
-    long fr[2] = {0, -1};
-#define PYDPM_PSL(DZ, FAB) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0, L1, \
-                                               L2, DZ, FAB, tol, psum, pdir, nd, 0, 0, 0,  \
-                                               psum, fr)
-    if (!fab)
-        return dz == 2 ? PYDPM_PSL(2, 0) : (dz == 0 ? PYDPM_PSL(0, 0) : PYDPM_PSL(1, 0));
-    return dz == 2 ? PYDPM_PSL(2, 1) : (dz == 0 ? PYDPM_PSL(0, 1) : PYDPM_PSL(1, 1));
-#undef PYDPM_PSL
-}
-
-/* One chunk of the threaded engines' pass (Engine._psum_pass_split): the same sums, with the
-   rows outside [lo, hi) into psum2 (fr: their least and largest index, fr[1] < fr[0] if none) */
-static int pydpm_psum_light_split(long na, const int *act, const int *pi, const int *pj,
-                                  const double *pfl, const double *x, const signed char *img,
-                                  int anyper, double L0, double L1, double L2, int dz, int fab,
-                                  double tol, double *psum, double *pdir, int nd, long lo,
-                                  long hi, double *psum2, long *fr)
-{
-    fr[0] = 0x7fffffffL;
-    fr[1] = -1;
-#define PYDPM_PSL(DZ, FAB) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0, L1, \
-                                               L2, DZ, FAB, tol, psum, pdir, nd, 1, lo, hi, \
-                                               psum2, fr)
-    if (!fab)
-        return dz == 2 ? PYDPM_PSL(2, 0) : (dz == 0 ? PYDPM_PSL(0, 0) : PYDPM_PSL(1, 0));
-    return dz == 2 ? PYDPM_PSL(2, 1) : (dz == 0 ? PYDPM_PSL(0, 1) : PYDPM_PSL(1, 1));
-#undef PYDPM_PSL
+    long fr[2];
+    return pydpm_psum_light_split(na, act, pi, pj, pfl, x, img, anyper, L0, L1, L2, dz, fab,
+                                  tol, psum, pdir, nd, 0, 0, 0, psum, fr);
 }
 
 #endif
