@@ -152,7 +152,10 @@ def test_compiled_path_applies_only_where_it_can(falling):
     sim = falling
     z = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=20)
     xz = cg.Grid("XZ", domain=((0, 0, -2e-3), (L, L, 0.03)), n=(4, 20))
-    x = cg.Grid("X", domain=((0, 0, 0), (L, L, 0.03)), n=8)
+    # a periodic resolved axis is compiled where the grid spans the period (its first and
+    # last points one place: tests/test_cg_periodic_axis.py), not on a part of it
+    x = cg.Grid("X", domain=((0, 0, 0), (L, L, 0.03)), n=8, min=1e-3, max=L - 1e-3)
+    x_all = cg.Grid("X", domain=((0, 0, 0), (L, L, 0.03)), n=8)
     cases = [cg.RuntimeCG(z, cg.Lucy(2e-3)),                          # snapshots: Python
              cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", keep=True),
              cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", species="g"),
@@ -162,6 +165,7 @@ def test_compiled_path_applies_only_where_it_can(falling):
              cg.RuntimeCG(z, cg.Lucy(2e-3), average="time", compiled=False)]
     for rcg in cases:
         assert rcg.attach_compiled(sim) is False
+    assert cg.RuntimeCG(x_all, cg.Lucy(2e-3), average="time").attach_compiled(sim) is True
     with pytest.raises(ConfigurationError, match="compiled=True"):
         cg.RuntimeCG(xz, cg.Lucy(2e-3), average="time", compiled=True).attach_compiled(sim)
     with pytest.raises(ConfigurationError, match="compiled"):

@@ -2400,12 +2400,15 @@ cdef extern from *:
        acc[i] -= f (x) r / r_z and acc[j] += f (x) r / r_z (rows of 10, the last one padding;
        pairsum.h). The pairs are sorted by i: i's share is summed in a local row while i repeats.
        The indices of the pairs with |r_z| < ctol are written to direct[]; returns their
-       number. */
+       number. perz (axis dz periodic): the pairs whose branch vector crosses the period along
+       dz are written there too (their line integrals are scattered whole: the per-particle
+       form would put their ends at the positions inside the period). */
     #include "pairsum.h"
     static int cg_pair_sums(int P, const int *__restrict pi, const int *__restrict pj,
                             const unsigned char *__restrict pact, const double *__restrict pf,
                             const double *__restrict x, double L0, double L1, double L2, int dz,
-                            double ctol, double *__restrict acc, int *__restrict direct)
+                            double ctol, double *__restrict acc, int *__restrict direct,
+                            int perz)
     {
         int nd = 0, cur = -1;
         double share[10] = {0};
@@ -2418,7 +2421,7 @@ cdef extern from *:
             const double r1 = cg_min_image(xi[1] - xj[1], L1);
             const double r2 = cg_min_image(xi[2] - xj[2], L2);
             const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
-            if (fabs(rz) < ctol) {
+            if (fabs(rz) < ctol || (perz && rz != xi[dz] - xj[dz])) {
                 direct[nd++] = k;
                 continue;
             }
@@ -2472,7 +2475,7 @@ cdef extern from * nogil:
     int cg_sorted_on()
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
-                     double ctol, double* acc, int* direct)
+                     double ctol, double* acc, int* direct, int perz)
 
 cdef enum:
     AC_RHO = 0         # density
@@ -2497,7 +2500,12 @@ cdef enum:
 
 cdef struct AccState:
     int dz
-    int G
+    int G              # grid points accumulated (with a periodic axis: the period's, extended)
+    int Gout           # the grid's points (sums() folds the extended lattice onto them)
+    int K              # periodic axis: lattice points added below and above the grid
+    int perz           # the resolved axis is periodic (its period is Gout - 1 spacings)
+    double zlo         # periodic axis: the particles must lie in zlo .. zhi (within the
+    double zhi         # extension: margin beyond the period)
     double gmin
     double gh
     double ih
@@ -2674,7 +2682,8 @@ cdef void accumulate(void* state, const CGView* vw) noexcept nogil:
     clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t0)
     if not accumulate_body(<AccState*>state, vw) and vw.psum != NULL and vw.n > 0:
         # the engine's pair sums must be left zero (cg_hook.pxd)
-        memset(<double*>vw.psum, 0, vw.pw * vw.n * sizeof(double))
+        # (with rows n and n + 1: the corrections of the pairs across a periodic axis' period)
+        memset(<double*>vw.psum, 0, vw.pw * (vw.n + 2) * sizeof(double))
     clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t1)
     (<AccState*>state).seconds += (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec)
 
@@ -2741,6 +2750,14 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     if n > s.ncap:
         s.error = 1
         return 0
+    if s.perz:
+        # a periodic axis: every particle within the extended lattice (the engine keeps them
+        # within half its skin of the period between rebuilds)
+        for k in range(n):
+            z = x[3 * k + dz]
+            if not (s.zlo <= z <= s.zhi):
+                s.error = 4
+                return 0
     s.count += 1
     s.tsum += vw.time
     dstride[0] = 1
@@ -2753,7 +2770,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         for q in range(vw.nd):
             za = vw.pdir[11 * q]
             zb = vw.pdir[11 * q + 1]
-            if ft == LUCY:
+            if ft == LUCY and fabs(za - zb) < ctol:
                 # |z_a - z_b| < tol c: the midpoint rule with its second-order term,
                 # int_0^1 phi = phi(u_m) + L^2/24 phi''(u_m) + O(L^3 phi''') (Lucy is C^2:
                 # relative error below 1e-11 for tol = 1e-4)
@@ -2772,6 +2789,19 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             else:
                 line_item(1, &za, &zb, vw.pdir + 11 * q + 2, AC_CS, 0, ft, c, w, norm, s.pc,
                           &s.gmin, &s.gh, &s.G, dstride, W, NULL, False)
+        if s.perz:
+            # the pairs across the period (pairsum.h): s T on every point of the period, from
+            # rows n and n + 1 of the sums (cleared here; the particle kernel clears 0 .. n-1)
+            bi = <double*>vw.psum + vw.pw * n
+            for m in range(9):
+                B[m] = tot * (bi[m] + bi[vw.pw + m])
+                bi[m] = 0.0
+                bi[vw.pw + m] = 0.0
+            for g in range(s.K, s.K + s.Gout - 1):
+                row = W + g * NW + AC_CS
+                for m in range(9):
+                    row[m] += B[m]
+            B[9] = 0.0
     elif P and cst and poly and not fab:
         # ---- particle pairs, lean loop (polynomial function, no fabric): per-particle sums
         # -+ f (x) r / r_z in rows of 9 (the moments use the non-compact Phi: no steps)
@@ -2786,7 +2816,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             s.direct = dnew
             s.dcap = P
         nd = cg_pair_sums(P, vw.pi, vw.pj, vw.pact, vw.pforce, x, L0, L1, L2, dz, ctol, acc,
-                          s.direct)
+                          s.direct, s.perz)
         for q in range(nd):
             # nearly perpendicular to the grid axis: the line integral scattered directly
             k = s.direct[q]
@@ -2839,8 +2869,9 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
                 ci[A_Z] = 1.0
                 for m in range(A_B):
                     cj[m] = ci[m]
-            if cst and fabs(rz) < ctol:
-                # nearly perpendicular to the grid axis: the line integral scattered directly
+            if cst and (fabs(rz) < ctol or (s.perz and rz != xi[dz] - xj[dz])):
+                # nearly perpendicular to the grid axis (or across the period of a periodic
+                # axis): the line integral scattered directly
                 outer_fr(pf, r0, r1, r2, T)
                 za = xi[dz]
                 zb = za - rz
@@ -3243,12 +3274,31 @@ def set_wide(bint on):
     return bool(cg_set_wide(1 if on else 0))
 
 
+def fold_period(W, int G, int K):
+    """The sums on a periodic axis' extended lattice (G + 2 K points, K below the grid) folded
+    onto the G grid points that span the period (N = G - 1 spacings): point g gets every lattice
+    point g + n N (n whole) the lattice holds."""
+    W = np.asarray(W)
+    cdef int N = G - 1, g, m
+    out = np.zeros((G,) + W.shape[1:])
+    for g in range(G):
+        m = K + g
+        while m - N >= 0:
+            m -= N
+        while m < W.shape[0]:
+            out[g] += W[m]
+            m += N
+    return out
+
+
 cdef class Accumulator:
     """Time sum of the additive CG fields on a 1D grid, accumulated by the engine's step loop.
 
-    Parameters: ``dz`` resolved axis (not periodic), grid ``gmin``, spacing ``gh``, ``G``
+    Parameters: ``dz`` resolved axis, grid ``gmin``, spacing ``gh``, ``G``
     points (>= 2); function ``ftype``, ``cutoff``, ``width``, ``norm`` (as runtime_sum);
-    ``Lper`` periods (3, 0: not periodic) for minimum-image branch vectors; ``groups`` bit flags
+    ``Lper`` periods (3, 0: not periodic) for minimum-image branch vectors (a periodic ``dz``:
+    the grid spans the period, ``(G - 1) gh = Lper[dz]``, and ``margin`` is how far particles
+    may lie beyond it; the sums are made on an extended lattice and folded); ``groups`` bit flags
     of the field groups (density 1, momentum 2, momentum flux 4, number density and volume
     fraction 8, fabric and contact numbers 16, contact stress 32, boundary stress and force
     density 64); window ``tmin``..``tmax``; ``regroup_tol`` as runtime_sum; ``every`` steps.
@@ -3276,8 +3326,9 @@ cdef class Accumulator:
 
     def __init__(self, int dz, double gmin, double gh, int G, int ftype, double cutoff,
                  double width, double norm, Lper, int groups, double tmin, double tmax,
-                 double regroup_tol, long long every, long long last_step=-1):
-        cdef int k
+                 double regroup_tol, long long every, long long last_step=-1,
+                 double margin=0.0):
+        cdef int k, K
         if not 0 <= dz <= 2:
             raise ValueError(f"dz must be 0, 1 or 2, got {dz}")
         if G < 2 or not gh > 0:
@@ -3286,6 +3337,9 @@ cdef class Accumulator:
             raise ValueError(f"every must be >= 1, got {every}")
         self.s.dz = dz
         self.s.G = G
+        self.s.Gout = G
+        self.s.K = 0
+        self.s.perz = 0
         self.s.gmin = gmin
         self.s.gh = gh
         self.s.ih = 1.0 / gh
@@ -3299,7 +3353,28 @@ cdef class Accumulator:
         for k in range(3):
             self.s.Lper[k] = float(Lper[k])
         if self.s.Lper[dz] > 0.0:
-            raise ValueError("the resolved axis of a compiled accumulator must not be periodic")
+            # a periodic axis: the grid spans the period (its first and last points are one
+            # place); the sums are made on the lattice extended by K points below and above
+            # (reach: the cutoff and margin, the particles' excursion beyond the period) as if
+            # the axis were open, and sums() folds each lattice point onto the grid point a
+            # whole number of periods away. The pairs across the period are scattered whole
+            # (the engine's pass and cg_pair_sums list them), so every per-particle sum holds
+            # -+ f (x) r / r_z of pairs both of whose ends are where the particles are; the
+            # non-compact Phi then folds like the compact phi: the saturated sum it adds on
+            # the points above is sum_i S_i, zero by Newton's third law (up to rounding).
+            if not abs((G - 1) * gh - self.s.Lper[dz]) <= 1e-9 * self.s.Lper[dz]:
+                raise ValueError(f"periodic resolved axis: the grid must span the period "
+                                 f"{self.s.Lper[dz]:g} ((G - 1) gh = {(G - 1) * gh:g})")
+            if not margin >= 0.0 or margin != margin:
+                raise ValueError(f"margin must be >= 0, got {margin}")
+            K = int(ceil((cutoff + margin) / gh)) + 2
+            self.s.K = K
+            self.s.perz = 1
+            self.s.G = G + 2 * K
+            self.s.gmin = gmin - K * gh
+            self.s.zlo = gmin - (K - 1) * gh + cutoff
+            self.s.zhi = gmin + (G - 1 + K - 1) * gh - cutoff
+            G = self.s.G
         poly_coef(ftype, cutoff, self.s.pc)
         self.s.qc[0] = 0.0
         for k in range(5):
@@ -3517,6 +3592,8 @@ cdef class Accumulator:
             # the second grid of the Gaussian's halves (threaded engines)
             for k in range(self.s.G * NW):
                 (&ov[0, 0])[k] += self.s.M2[k]
+        if self.s.perz:
+            out = fold_period(out, self.s.Gout, self.s.K)
         return out, int(self.s.count), float(self.s.tsum)
 
     def take_times(self):

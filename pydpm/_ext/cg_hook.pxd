@@ -22,7 +22,12 @@ pair loop, so they cover every pair); the other six columns are summed per pair 
 engines: in list order; threaded ones: two fixed halves of the list, the same for any count),
 except for pairs with |r_dz| < ``tol`` (the division would cost precision): these are listed in
 ``pdir`` (nd, 11) as x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero. Wall candidates
-get light records as above. The hook must leave rows 0 .. n - 1 of ``psum`` zero when it returns
+get light records as above. If the axis dz is periodic, a pair whose image crosses the period
+along dz (image s = +-1) is summed into the rows like the others, and s T is added to row n
+(serial pass; on threads row n + 1 for the second half of the list): the per-particle form puts
+that pair's far end at x_j, a whole period from x_i - r, which with the periodic antiderivative
+of phi (Phi(u + L) = Phi(u) + 1) misses s T on every point; the hook adds it (pairsum.h; psum
+has at least n + 2 rows). The hook must leave rows 0 .. n + 1 of ``psum`` zero when it returns
 (it clears them as it reads them); the engine keeps them zero between passes. Under
 Lees-Edwards (its images shift) the engine writes light records instead and the view's
 ``psum`` is NULL. ``threads`` is the engine's thread count (0: serial): a hook may run an OpenMP

@@ -1999,8 +1999,10 @@ cdef class Engine:
         cdef int h
         for h in range(self.nhook):
             if self.hook_sums[h]:
-                if self.psum.shape[0] < max(self.n, 1):
-                    self.psum = np.zeros((max(self.n, 1) + self.n // 4, self.psum_w))
+                if self.psum.shape[0] < self.n + 2:
+                    # rows n and n + 1: the corrections of the pairs across a periodic axis'
+                    # period (pairsum.h; one per half of the threaded pass)
+                    self.psum = np.zeros((self.n + 2 + self.n // 4, self.psum_w))
                     self.psum_dirty = 0
                 if self.threads >= 1 and (self.psum2.shape[0] < self.psum.shape[0] or
                                           self.psum2.shape[1] != self.psum_w):
@@ -2539,7 +2541,8 @@ cdef class Engine:
         cdef long na = pydpm_list_active(self.npairs, c.pact, alist)
         c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper, c.L[0],
                                 c.L[1], c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum,
-                                c.pdir, c.nd)
+                                c.pdir, c.nd, 1 if self.per[c.psum_dz] else 0,
+                                c.psum + c.pw * self.n)
         if f != NULL:
             psum_force_column(c, self.n, f)
 
@@ -2559,6 +2562,7 @@ cdef class Engine:
         cdef int* alist = &self.alist[0]
         cdef double* ps = c.psum
         cdef double* ps2
+        cdef int perz = 1 if self.per[c.psum_dz] else 0
         if P < 2 or self.psum2.shape[0] < self.n or self.psum2.shape[1] != w:
             self._psum_pass(c, f)
             return
@@ -2576,7 +2580,8 @@ cdef class Engine:
                 na[ch], alist + lo, c.pi + lo, c.pj + lo, c.pfl + 3 * lo, c.x,
                 c.img + 3 * lo if c.img != NULL else NULL, c.anyper, c.L[0], c.L[1], c.L[2],
                 c.psum_dz, w == 18, c.psum_tol, ps, c.pdir + 11 * (c.nd if ch == 0 else lo), 0,
-                1, 0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch)
+                1, 0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch,
+                perz, ps + w * (self.n + ch))
         for ch in range(2):
             for r0 in range(fr[2 * ch], fr[2 * ch + 1] + 1):
                 for m in range(w):
@@ -2939,12 +2944,14 @@ cdef extern from *:
     int pydpm_psum_light(long na, const int* act, const int* pi, const int* pj,
                          const double* pfl, const double* x, const signed char* img,
                          int anyper, double L0, double L1, double L2, int dz, int fab,
-                         double tol, double* psum, double* pdir, int nd) noexcept nogil
+                         double tol, double* psum, double* pdir, int nd, int perz,
+                         double* corr) noexcept nogil
     int pydpm_psum_light_split(long na, const int* act, const int* pi, const int* pj,
                                const double* pfl, const double* x, const signed char* img,
                                int anyper, double L0, double L1, double L2, int dz, int fab,
                                double tol, double* psum, double* pdir, int nd, int split,
-                               long lo, long hi, double* psum2, long* fr) noexcept nogil
+                               long lo, long hi, double* psum2, long* fr,
+                               int perz, double* corr) noexcept nogil
 
 
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:

@@ -150,13 +150,19 @@ static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict b
    i and j of psum (width 10, or 18 with fabric) with pydpm_psum_pair6_dz's six products (and
    pydpm_psum_fabric's sums); a pair with |r_dz| < tol is listed in pdir instead (11 doubles:
    x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero; its fabric sums still in the
-   rows). Returns nd plus the pairs listed. */
+   rows). perz (axis dz periodic): a pair whose image crosses the period along dz (img[dz] =
+   s != 0) goes into the rows as any other, whose per-particle form puts its far end at x_j
+   inside the period instead of at x_i - r (a whole period away); with the periodic
+   antiderivative (Phi(u + L) = Phi(u) + 1) that misses s T uniformly on the axis, so s T
+   (T = f (x) r / r_dz, its columns dz f itself; only those for a pair listed in pdir) is added
+   to corr (9 doubles), which the hook adds to every point. Returns nd plus the pairs
+   listed. */
 static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     long na, const int *__restrict act, const int *__restrict pi, const int *__restrict pj,
     const double *__restrict pfl, const double *__restrict x, const signed char *__restrict img,
     int anyper, double L0, double L1, double L2, const int dz, const int fab, double tol,
     double *__restrict psum, double *__restrict pdir, int nd, const int split, long lo,
-    long hi, double *__restrict psum2, long *__restrict fr)
+    long hi, double *__restrict psum2, long *__restrict fr, int perz, double *__restrict corr)
 {
     const int pw = fab ? 18 : 10;
     long fmin = fr[0], fmax = fr[1];
@@ -164,12 +170,14 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
         const long k = act[a], i = pi[k], j = pj[k];
         const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pfl + 3 * k;
         double r0 = xi[0] - xj[0], r1 = xi[1] - xj[1], r2 = xi[2] - xj[2];
+        int cross = 0;
         if (anyper) {
             const signed char *g = img + 3 * k;
             if (g[0] | g[1] | g[2]) {
                 r0 += g[0] * L0;
                 r1 += g[1] * L1;
                 r2 += g[2] * L2;
+                cross = perz ? g[dz] : 0;
             } else {
                 r0 = r0 + 0.0;
                 r1 = r1 + 0.0;
@@ -192,6 +200,17 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
         }
         if (fab)
             pydpm_psum_fabric(bi, bj, r0, r1, r2);
+        if (__builtin_expect(cross != 0, 0)) {
+            const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2), sg = (double)cross;
+            const double rr[3] = {r0, r1, r2};
+            const double q = fabs(rz) < tol ? 0.0 : sg / rz;
+            for (int m = 0; m < 3; m++) {
+                corr[3 * m + dz] += sg * f[m];
+                for (int b = 0; b < 3; b++)
+                    if (b != dz)
+                        corr[3 * m + b] += f[m] * rr[b] * q;
+            }
+        }
         if (__builtin_expect(pydpm_psum_pair6_dz(bi, bj, dz, tol, f[0], f[1], f[2], r0, r1, r2),
                              0)) {
             double *b = pdir + 11 * nd++;
@@ -228,13 +247,14 @@ static int pydpm_psum_light_split(long na, const int *act, const int *pi, const 
                                   const double *pfl, const double *x, const signed char *img,
                                   int anyper, double L0, double L1, double L2, int dz, int fab,
                                   double tol, double *psum, double *pdir, int nd, int split,
-                                  long lo, long hi, double *psum2, long *fr)
+                                  long lo, long hi, double *psum2, long *fr, int perz,
+                                  double *corr)
 {
     fr[0] = 0x7fffffffL;
     fr[1] = -1;
 #define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0,  \
                                                   L1, L2, DZ, FAB, tol, psum, pdir, nd, S, lo, \
-                                                  hi, psum2, fr)
+                                                  hi, psum2, fr, perz, corr)
 #define PYDPM_PSL_DZ(FAB, S) (dz == 2 ? PYDPM_PSL(2, FAB, S)                                 \
                               : (dz == 0 ? PYDPM_PSL(0, FAB, S) : PYDPM_PSL(1, FAB, S)))
     if (split)
@@ -248,11 +268,12 @@ static int pydpm_psum_light_split(long na, const int *act, const int *pi, const 
 static int pydpm_psum_light(long na, const int *act, const int *pi, const int *pj,
                             const double *pfl, const double *x, const signed char *img,
                             int anyper, double L0, double L1, double L2, int dz, int fab,
-                            double tol, double *psum, double *pdir, int nd)
+                            double tol, double *psum, double *pdir, int nd, int perz,
+                            double *corr)
 {
     long fr[2];
     return pydpm_psum_light_split(na, act, pi, pj, pfl, x, img, anyper, L0, L1, L2, dz, fab,
-                                  tol, psum, pdir, nd, 0, 0, 0, psum, fr);
+                                  tol, psum, pdir, nd, 0, 0, 0, psum, fr, perz, corr);
 }
 
 #endif

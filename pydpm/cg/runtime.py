@@ -30,7 +30,8 @@ appended; with ``average="time"`` the files hold the time average over the evalu
 ``[t_min, t_max]``, rewritten at the end of every ``sim.run`` (``flush``) and on ``close()``.
 
 How it is computed. **Compiled accumulation** (``average="time"``, no ``keep``, no selection,
-a 1D Cartesian grid whose axis is not periodic, no gradients, ``every_steps``, a serial run):
+a 1D Cartesian grid, on a periodic axis spanning the period, no gradients, ``every_steps``, a
+serial run):
 ``Simulation.run`` installs the object's :class:`pydpm._ext.cg.Accumulator` as a hook of the
 engine's compiled step loop (``pydpm/_ext/cg_hook.pxd``); after every ``every_steps``-th step
 the engine calls it without the GIL and without returning to Python, and Python reads the time
@@ -55,7 +56,13 @@ e and y two exps per particle, vector exp) and Phi comes from a vector erf per p
 bucket's sums added to its rows once. On threaded engines the particle kernels and the engine's
 pair-sum pass run on two fixed halves in parallel (the same result for any thread count). Near-horizontal contacts (|r_z| < ``REGROUP_TOL`` cutoff) are
 scattered directly (Lucy: the midpoint rule with its second-order term; else the exact line
-integral), wall contacts with the exact line integrals. The time average equals the mean of
+integral), wall contacts with the exact line integrals. A periodic resolved axis (its grid from
+the domain's lo to hi, so that the first and last points are one place) is accumulated on the
+lattice extended by the cutoff and a margin (the skin: how far particles stray beyond the
+period between the engine's rebuilds) as if open, and the extension folded onto the points a
+period away; the pairs across the period add ``s f (x) r / r_z`` (s the image) to every point,
+which the per-particle form leaves out (the records' own pair loops scatter them whole instead).
+Under Lees-Edwards a periodic resolved axis takes the general path. The time average equals the mean of
 :meth:`CG.evaluate` on every evaluated step's ``sim.contacts()`` to round-off
 (``tests/test_cg_compiled.py``, ``tests/test_cg_pair_sums.py``), and the trajectory is
 unchanged (bit for bit). ``latest`` is then the state at the end of the run (coarse-grained when
@@ -308,6 +315,16 @@ def sums_to_data(W, groups, scale=1.0):
     return data
 
 
+def _periodic_margin(sim):
+    """How far particles may lie beyond the period of a periodic axis (the engine wraps them
+    at its rebuilds, which follow a displacement of half the skin): the skin, at least a tenth
+    of the smallest diameter."""
+    skin = float(getattr(sim.engine, "skin", 0.0))
+    r = sim.particles.radius
+    dmin = 2.0 * float(r.min()) if len(r) else 0.0
+    return max(skin, 0.1 * dmin)
+
+
 def _compiled_reason(rcg, sim):
     """Why ``rcg`` cannot accumulate in the compiled step loop of ``sim`` (None: it can)."""
     g = rcg.grid
@@ -326,8 +343,14 @@ def _compiled_reason(rcg, sim):
     if getattr(sim, "parallel", None) is not None:
         return "MPI runs evaluate between steps"
     per = tuple(sim.periodic) if rcg.periodic is None else tuple(rcg.periodic)
-    if per[int(g.dims[0])]:
-        return "the resolved axis must not be periodic"
+    dz = int(g.dims[0])
+    if per[dz]:
+        if getattr(sim, "lees_edwards", None) is not None:
+            return "a periodic resolved axis under Lees-Edwards uses the general CG"
+        lo, hi = sim.domain
+        if not (np.isclose(g.min[0], lo[dz]) and np.isclose(g.max[0], hi[dz])):
+            return ("a periodic resolved axis needs grid points from the domain's lo to hi "
+                    "(the default min and max)")
     return None
 
 
@@ -639,7 +662,8 @@ class RuntimeCG:
     def attach_compiled(self, sim) -> bool:
         """Called by ``Simulation.run`` at its start: if this object can accumulate in the
         compiled step loop (``average="time"``, no ``keep``, no selection, a 1D Cartesian grid
-        whose axis is not periodic, no gradients, ``every_steps``, a serial run; and
+        (on a periodic axis from the domain's lo to hi, not under Lees-Edwards), no gradients,
+        ``every_steps``, a serial run; and
         ``compiled`` is not False), prepare its :class:`pydpm._ext.cg.Accumulator` and return
         True. The engine then calls it after every ``every_steps``-th step without returning
         to Python; ``average``, ``times``, ``count`` and the files are brought up to date at
@@ -667,7 +691,8 @@ class RuntimeCG:
                                         int(g.n[0]), int(f.ftype), float(f.cutoff),
                                         float(f.width), float(norm), lper, int(self.groups),
                                         float(self._avg.t_min), float(self._avg.t_max),
-                                        float(REGROUP_TOL), int(self.every_steps))
+                                        float(REGROUP_TOL), int(self.every_steps),
+                                        margin=_periodic_margin(sim))
             self._acc_key = key
         self.compiled.last_step = self._last_step
         self.bind_compiled(sim)
@@ -694,6 +719,9 @@ class RuntimeCG:
         self.compiled_active = False
         if last_step is None:                  # the hooks were not installed
             return
+        if self.compiled.error == 4:
+            raise ConfigurationError("RuntimeCG: a particle lay beyond the periodic resolved "
+                                     "axis' extension (the skin changed during the average?)")
         if self.compiled.error:
             raise ConfigurationError("RuntimeCG: more particles than the accumulator was bound "
                                      "to (internal error)")
