@@ -622,28 +622,48 @@ cdef inline double grid_coord(const double* gmin, const double* gh, int k, int i
 
 cdef inline int nimages(int d, const int* dims, const double* lo, const double* hi,
                         const double* dlo, const double* dhi, const double* Lper, double c,
-                        double* shifts) noexcept nogil:
+                        double* shifts, int lef=-1, int leg=0, double les=0.0) noexcept nogil:
     """Images of an item (coordinates between lo and hi per resolved direction) across the
     faces of resolved periodic directions, as CG._images makes them: shifts (m, d), returns m
-    (the first one is no shift)."""
-    cdef int m = 1, k, q, mm, a
+    (the first one is no shift). Each image is tested against the faces with its own shift.
+    Under Lees-Edwards (lef >= 0) with the flow axis resolved, the gradient axis is imaged first
+    and an image across the sheared face (+-L_g) is shifted by +-les along the flow."""
+    cdef int m = 1, k, q, mm, a, kk, kf = -1, kg = -1, o
     for a in range(d):
         shifts[a] = 0.0
-    for k in range(d):
+        if dims[a] == lef:
+            kf = a
+        if dims[a] == leg:
+            kg = a
+    if lef < 0 or kf < 0:
+        kg = -1
+    for kk in range(-1, d):
+        # the gradient axis first (kk = -1) if its images shift along the resolved flow axis
+        if kk < 0:
+            if kg < 0:
+                continue
+            k = kg
+        else:
+            k = kk
+            if k == kg:
+                continue
         if Lper[dims[k]] <= 0.0:
             continue
         mm = m
-        if lo[k] < dlo[dims[k]] + c:
-            for q in range(mm):
+        for q in range(mm):
+            if lo[k] + shifts[q * d + k] < dlo[dims[k]] + c:
                 for a in range(d):
                     shifts[m * d + a] = shifts[q * d + a]
                 shifts[m * d + k] += Lper[dims[k]]
+                if k == kg:
+                    shifts[m * d + kf] += les
                 m += 1
-        if hi[k] > dhi[dims[k]] - c:
-            for q in range(mm):
+            if hi[k] + shifts[q * d + k] > dhi[dims[k]] - c:
                 for a in range(d):
                     shifts[m * d + a] = shifts[q * d + a]
                 shifts[m * d + k] -= Lper[dims[k]]
+                if k == kg:
+                    shifts[m * d + kf] -= les
                 m += 1
     return m
 
@@ -796,6 +816,25 @@ cdef inline double min_image(double d, double L) noexcept nogil:
     return d
 
 
+cdef inline void pair_branch(const double* xi, const double* xj, const double* Lper, int lef,
+                             int leg, double les, double* r) noexcept nogil:
+    """r = x_i - x_j, the minimum image; under Lees-Edwards (lef >= 0: flow axis lef,
+    gradient axis leg, offset les) an image across the sheared face is shifted by the offset
+    along the flow axis, as the engine's pair loop forms it (x_i - x_j + image L + image_g
+    les e_f)."""
+    cdef int a
+    cdef double ng
+    for a in range(3):
+        r[a] = xi[a] - xj[a]
+    if lef >= 0 and Lper[leg] > 0.0:
+        ng = nearbyint(r[leg] / Lper[leg])
+        if ng != 0.0:
+            r[leg] = r[leg] - ng * Lper[leg]
+            r[lef] = r[lef] - ng * les
+    for a in range(3):
+        r[a] = min_image(r[a], Lper[a])
+
+
 cdef inline double shape1(int f, double t, double ic, double iw2) noexcept nogil:
     """shape at distance t (0 <= t < c) in 1D, ic = 1/c, iw2 = 1/w^2."""
     cdef double x
@@ -858,7 +897,7 @@ cdef void fast_1d(Py_ssize_t n, const double* x, const double* v, const double* 
                   const unsigned char* pact, const double* prec, int nrec, const double* pgeo,
                   const double* Lper, int dz, double gmin, double gh, int G, int ftype,
                   double c, double w, double norm, double half, double tol, double* acc,
-                  int* gidx, double* W) noexcept nogil:
+                  int* gidx, double* W, int lef, int leg, double les) noexcept nogil:
     """The 1D regrouped path of runtime_sum without gradients, unrolled: pairs with |r_z|
     >= tol (and the steps), then every particle (its point values and its Psi-weighted sum
     of contact lines). Pairs with |r_z| < tol * c are left to the caller, which scatters them
@@ -882,6 +921,7 @@ cdef void fast_1d(Py_ssize_t n, const double* x, const double* v, const double* 
     cdef double tot = norm * 2.0 * half, ih = 1.0 / gh, ic = 1.0 / c, iw2 = 1.0 / (w * w)
     cdef double ctol = tol * c
     cdef double si[NA]
+    cdef double rb[3]
     cdef Py_ssize_t cur = -1
     # first grid index at or above each particle: the steps of a contact cover the grid
     # points z_lo <= z_g < z_hi, i.e. the indices gidx[lo] .. gidx[hi] - 1
@@ -898,9 +938,10 @@ cdef void fast_1d(Py_ssize_t n, const double* x, const double* v, const double* 
         pg = pgeo + k * 7
         xi = x + 3 * i
         xj = x + 3 * j
-        r0 = min_image(xi[0] - xj[0], L0)
-        r1 = min_image(xi[1] - xj[1], L1)
-        r2 = min_image(xi[2] - xj[2], L2)
+        pair_branch(xi, xj, Lper, lef, leg, les, rb)
+        r0 = rb[0]
+        r1 = rb[1]
+        r2 = rb[2]
         rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
         if fabs(rz) < ctol:
             continue                      # scattered directly by the caller
@@ -1030,7 +1071,7 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                 const int[::1] gn, int ftype, double cutoff, double width, double norm,
                 double[:, ::1] acc, int[::1] gidx, double[:, ::1] work,
                 double[:, :, ::1] gwork, bint want_grad, double regroup_tol, double[::1] out,
-                double[::1] gout):
+                double[::1] gout, int le_f=-1, int le_g=0, double le_s=0.0):
     """All additive fields of every particle with its recorded contacts, in one pass.
 
     x, v, mass, rad: the particles (n). pi, pj, pact, prec, pgeo: the engine's candidate pairs
@@ -1038,8 +1079,10 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
     normal and contact point in pgeo[:, 0:6]); qp, qact, qrec, qgeo the same for wall contacts
     (pass empty arrays for kinetic fields only). Lper: period per axis (0: not periodic), used
     for minimum-image branch vectors and, on resolved axes, for images across the faces of the
-    domain dlo..dhi. Grid and function as in point_sum (norm: d = 0 means fully averaged, then
-    ``norm`` is 1 / domain volume).
+    domain dlo..dhi; ``le_f`` >= 0: Lees-Edwards (flow axis le_f, gradient axis le_g, offset
+    le_s), whose pair images across the sheared face are shifted along the flow (pair_branch).
+    Grid and function as in point_sum (norm: d = 0 means fully averaged, then ``norm`` is
+    1 / domain volume).
 
     1D grids (resolved axis not periodic) regroup the contact lines per particle: with Phi the
     1D cumulative function and Psi = Phi - Phi(inf) H its compact part, a contact i-j adds
@@ -1101,9 +1144,9 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                 continue                  # regrouped in fast_1d (the z axis is not periodic)
             fn = prec[k, 0]
             rr = 0.0
+            pair_branch(&x[i, 0], &x[j, 0], &Lper[0], le_f, le_g, le_s, r)
             for a in range(3):
                 f[a] = fn * pgeo[k, a] + prec[k, 1 + a]
-                r[a] = min_image(x[i, a] - x[j, a], Lper[a])
                 rr += r[a] * r[a]
             for a in range(3):
                 for b in range(3):
@@ -1144,7 +1187,8 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                 xb[a] = xa[a] - r[dims[a]]
                 lo3[a] = xa[a] if xa[a] < xb[a] else xb[a]
                 hi3[a] = xb[a] if xa[a] < xb[a] else xa[a]
-            nsh = nimages(d, &dims[0], lo3, hi3, &dlo[0], &dhi[0], &Lper[0], cutoff, shifts)
+            nsh = nimages(d, &dims[0], lo3, hi3, &dlo[0], &dhi[0], &Lper[0], cutoff, shifts,
+                          le_f, le_g, le_s)
             for s in range(nsh):
                 for a in range(d):
                     xs[a] = xa[a] + shifts[s * d + a]
@@ -1174,14 +1218,16 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                 xb[a] = xa[a] - r[dims[a]]
                 lo3[a] = xa[a] if xa[a] < xb[a] else xb[a]
                 hi3[a] = xb[a] if xa[a] < xb[a] else xa[a]
-            nsh = nimages(d, &dims[0], lo3, hi3, &dlo[0], &dhi[0], &Lper[0], cutoff, shifts)
+            nsh = nimages(d, &dims[0], lo3, hi3, &dlo[0], &dhi[0], &Lper[0], cutoff, shifts,
+                          le_f, le_g, le_s)
             for s in range(nsh):
                 for a in range(d):
                     xs[a] = xa[a] + shifts[s * d + a]
                     lo3[a] = xb[a] + shifts[s * d + a]
                 line_item(d, xs, lo3, T, W_BS, G_BS, ftype, cutoff, width, norm, pc,
                           &gmin[0], &gh[0], &gn[0], stride, W, GW, want_grad)
-            nsh = nimages(d, &dims[0], xb, xb, &dlo[0], &dhi[0], &Lper[0], cutoff, shifts)
+            nsh = nimages(d, &dims[0], xb, xb, &dlo[0], &dhi[0], &Lper[0], cutoff, shifts,
+                          le_f, le_g, le_s)
             for s in range(nsh):
                 for a in range(d):
                     xs[a] = xb[a] + shifts[s * d + a]
@@ -1193,7 +1239,7 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                     &pj[0] if P else NULL, &pact[0] if P else NULL,
                     &prec[0, 0] if P else NULL, prec.shape[1], &pgeo[0, 0] if P else NULL,
                     &Lper[0], dz, gmin[0], gh[0], gn[0], ftype, cutoff, width, norm, half,
-                    regroup_tol, &acc[0, 0], &gidx[0], W)
+                    regroup_tol, &acc[0, 0], &gidx[0], W, le_f, le_g, le_s)
         for k in range(0 if fast else n):
             ap = &acc[k, 0]
             vol = 4.0 / 3.0 * M_PI * rad[k] * rad[k] * rad[k]
@@ -1222,7 +1268,8 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                 continue
             for a in range(d):
                 xa[a] = x[k, dims[a]]
-            nsh = nimages(d, &dims[0], xa, xa, &dlo[0], &dhi[0], &Lper[0], cutoff, shifts)
+            nsh = nimages(d, &dims[0], xa, xa, &dlo[0], &dhi[0], &Lper[0], cutoff, shifts,
+                          le_f, le_g, le_s)
             for s in range(nsh):
                 for a in range(d):
                     xs[a] = xa[a] + shifts[s * d + a]
@@ -2408,8 +2455,9 @@ cdef extern from *:
                             const unsigned char *__restrict pact, const double *__restrict pf,
                             const double *__restrict x, double L0, double L1, double L2, int dz,
                             double ctol, double *__restrict acc, int *__restrict direct,
-                            int perz)
+                            int perz, int lef, int leg, double les)
     {
+        const double Lg[3] = {L0, L1, L2};
         int nd = 0, cur = -1;
         double share[10] = {0};
         for (int k = 0; k < P; k++) {
@@ -2417,9 +2465,19 @@ cdef extern from *:
                 continue;
             const int i = pi[k], j = pj[k];
             const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pf + 3 * k;
-            const double r0 = cg_min_image(xi[0] - xj[0], L0);
-            const double r1 = cg_min_image(xi[1] - xj[1], L1);
-            const double r2 = cg_min_image(xi[2] - xj[2], L2);
+            double d[3] = {xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]};
+            if (lef >= 0 && Lg[leg] > 0.0) {
+                /* Lees-Edwards: an image across the sheared face is shifted along the flow
+                   (as pair_branch in cg.pyx) */
+                const double ng = nearbyint(d[leg] / Lg[leg]);
+                if (ng != 0.0) {
+                    d[leg] = d[leg] - ng * Lg[leg];
+                    d[lef] = d[lef] - ng * les;
+                }
+            }
+            const double r0 = cg_min_image(d[0], L0);
+            const double r1 = cg_min_image(d[1], L1);
+            const double r2 = cg_min_image(d[2], L2);
             const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
             if (fabs(rz) < ctol || (perz && rz != xi[dz] - xj[dz])) {
                 direct[nd++] = k;
@@ -2475,7 +2533,7 @@ cdef extern from * nogil:
     int cg_sorted_on()
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
-                     double ctol, double* acc, int* direct, int perz)
+                     double ctol, double* acc, int* direct, int perz, int lef, int leg, double les)
 
 cdef enum:
     AC_RHO = 0         # density
@@ -2736,6 +2794,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     cdef double* bi
     cdef double* bj
     cdef double a0, a1, a2
+    cdef double rb[3]
     # record the time of the evaluation
     if s.ntimes >= s.tcap:
         tnew = <double*>realloc(s.times, (2 * s.tcap + 64) * sizeof(double))
@@ -2816,16 +2875,17 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             s.direct = dnew
             s.dcap = P
         nd = cg_pair_sums(P, vw.pi, vw.pj, vw.pact, vw.pforce, x, L0, L1, L2, dz, ctol, acc,
-                          s.direct, s.perz)
+                          s.direct, s.perz, vw.le_f, vw.le_g, vw.le_s)
         for q in range(nd):
             # nearly perpendicular to the grid axis: the line integral scattered directly
             k = s.direct[q]
             pf = vw.pforce + 3 * k
             xi = x + 3 * vw.pi[k]
             xj = x + 3 * vw.pj[k]
-            r0 = min_image(xi[0] - xj[0], L0)
-            r1 = min_image(xi[1] - xj[1], L1)
-            r2 = min_image(xi[2] - xj[2], L2)
+            pair_branch(xi, xj, s.Lper, vw.le_f, vw.le_g, vw.le_s, rb)
+            r0 = rb[0]
+            r1 = rb[1]
+            r2 = rb[2]
             rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
             outer_fr(pf, r0, r1, r2, T)
             za = xi[dz]
@@ -2850,9 +2910,10 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             pf = vw.pforce + 3 * k
             xi = x + 3 * i
             xj = x + 3 * j
-            r0 = min_image(xi[0] - xj[0], L0)
-            r1 = min_image(xi[1] - xj[1], L1)
-            r2 = min_image(xi[2] - xj[2], L2)
+            pair_branch(xi, xj, s.Lper, vw.le_f, vw.le_g, vw.le_s, rb)
+            r0 = rb[0]
+            r1 = rb[1]
+            r2 = rb[2]
             rz = r0 if dz == 0 else (r1 if dz == 1 else r2)
             f0 = pf[0]
             f1 = pf[1]
@@ -3516,7 +3577,7 @@ cdef class Accumulator:
                           const unsigned char[::1] pact, const double[:, ::1] pforce,
                           const int[::1] qp, const unsigned char[::1] qact,
                           const double[:, ::1] qforce, double time, long long step=0,
-                          int threads=0):
+                          int threads=0, int le_f=-1, int le_g=0, double le_s=0.0):
         """One evaluation from arrays (as the engine's hook gets them): particles x, v, r (n);
         pairs pi, pj, pact, pforce (P, 3: force on i); wall contacts qp, qact, qforce (Q, 6:
         force on the particle, contact point); ``threads`` as the engine's (CGView.threads).
@@ -3554,6 +3615,9 @@ cdef class Accumulator:
         vw.time = time
         vw.step = step
         vw.threads = threads
+        vw.le_f = le_f
+        vw.le_g = le_g
+        vw.le_s = le_s
         with nogil:
             accumulate(&self.s, &vw)
 

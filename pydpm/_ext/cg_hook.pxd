@@ -62,5 +62,8 @@ cdef struct CGView:
     double time
     long long step
     int threads                # the engine's thread count (0: serial); the hook may use as many
+    int le_f                   # Lees-Edwards: flow axis (-1: off), gradient axis, offset (the
+    int le_g                   # images across the sheared face are shifted by le_s along the
+    double le_s                # flow: pair branch vectors from light records need it)
 
 ctypedef void (*cg_hook_fn)(void* state, const CGView* view) noexcept nogil

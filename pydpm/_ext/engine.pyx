@@ -1426,7 +1426,27 @@ cdef class Engine:
         normal = geo[:, 0:3]
         fn = rec[:, R_FN]
         ft = rec[:, 1:4]
-        return dict(i=i, j=j, point=np.ascontiguousarray(geo[:, 3:6]),
+        # branch vectors: pairs x_i - x_j + image L (+ the Lees-Edwards shift of an image
+        # across the sheared face), as the pair loop forms them; wall contacts x_i - point
+        # (minimum image)
+        xa = np.asarray(self.x)[:self.n]
+        npc = int(pact.sum())
+        br = np.empty((len(i), 3))
+        L = np.array([self.L[0], self.L[1], self.L[2]])
+        if npc:
+            img = np.asarray(self.pimg)[:self.npairs][pact].astype(np.float64)
+            d = xa[i[:npc]] - xa[j[:npc]]
+            d += img * L
+            if self.le_on:
+                d[:, self.le_f] += img[:, self.le_g] * self.le_offset
+            br[:npc] = d
+        if len(i) > npc:
+            d = xa[i[npc:]] - geo[npc:, 3:6]
+            for a in range(3):
+                if self.per[a]:
+                    d[:, a] -= L[a] * np.round(d[:, a] / L[a])
+            br[npc:] = d
+        return dict(i=i, j=j, point=np.ascontiguousarray(geo[:, 3:6]), branch=br,
                     overlap=np.ascontiguousarray(geo[:, 6]),
                     normal=np.ascontiguousarray(normal),
                     normal_force=np.ascontiguousarray(fn),
@@ -1899,6 +1919,9 @@ cdef class Engine:
             vw.time = self.time
             vw.step = st
             vw.threads = self.threads
+            vw.le_f = self.le_f if self.le_on else -1
+            vw.le_g = self.le_g
+            vw.le_s = self.le_offset
             self.hook_fn[h](self.hook_state[h], &vw)
 
     def set_cg_hooks(self, hooks):

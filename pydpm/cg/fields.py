@@ -277,7 +277,7 @@ class CG:
 
     # ---- public ---------------------------------------------------------------------
     def evaluate(self, position, velocity, mass, radius, species=None, contacts=None,
-                 walls=None, mask=None, time=None) -> Fields:
+                 walls=None, mask=None, time=None, lees_edwards=None) -> Fields:
         """Coarse-grain one snapshot.
 
         Parameters
@@ -288,14 +288,21 @@ class CG:
             kg, m (mass >= 0, radius > 0).
         species : (n,) int, optional
             Needed when the CG object selects species.
-        contacts : (i (c,), j (c,), force (c,3), point (c,3)), optional
-            Particle pairs, force on i from j (N), contact point (m).
+        contacts : (i (c,), j (c,), force (c,3), point (c,3)[, branch (c,3)]), optional
+            Particle pairs, force on i from j (N), contact point (m) and, optionally, the
+            branch vectors x_i - x_j (m; default: the minimum image, which under
+            Lees-Edwards misses the shift of the images across the sheared face;
+            ``sim.contacts()["branch"]`` has them).
         walls : (k (b,), force (b,3), point (b,3)), optional
             Wall contacts: particle index, force on the particle (N), contact point (m).
         mask : (n,) bool, optional
             Particle selection (combined with the species selection by "and").
         time : float, optional
             Stored on the result.
+        lees_edwards : (flow axis, gradient axis, offset), optional
+            Lees-Edwards images: an item's image across the sheared face (the gradient axis'
+            faces) is shifted by the offset along the flow (m); used where the grid resolves
+            both axes. Give the contacts' branch vectors too.
         """
         x = _arr("position", position, (None, 3))
         n = len(x)
@@ -314,6 +321,16 @@ class CG:
             sel &= np.isin(sp, self.species)
         if mask is not None:
             sel &= _arr("mask", mask, (n,), dtype=bool)
+        if lees_edwards is not None:
+            fa, ga, off = lees_edwards
+            if not (int(fa) in (0, 1, 2) and int(ga) in (0, 1, 2) and int(fa) != int(ga)
+                    and np.isfinite(off)):
+                raise ConfigurationError("lees_edwards must be (flow axis, gradient axis, "
+                                         f"offset) with two different axes 0..2, got "
+                                         f"{lees_edwards!r}")
+            self._le = (int(fa), int(ga), float(off))
+        else:
+            self._le = None
         items = self._items(x, v, m, a, sel, contacts, walls)
         data = self._scatter(items)
         self.fields = Fields(self.grid, data, time=time,
@@ -340,8 +357,8 @@ class CG:
         items = {"particles": ("point", (xs,), pvals, "sssvt")}
         e = np.zeros((0, 3))
         if contacts is not None:
-            if len(contacts) != 4:
-                raise ConfigurationError("contacts must be (i, j, force, point)")
+            if len(contacts) not in (4, 5):
+                raise ConfigurationError("contacts must be (i, j, force, point[, branch])")
             ci = _arr("contacts i", contacts[0], (None,), dtype=np.int64)
             c = len(ci)
             cj = _arr("contacts j", contacts[1], (c,), dtype=np.int64)
@@ -349,7 +366,10 @@ class CG:
             cp = _arr("contact point", contacts[3], (c, 3))
             if c and (ci.min() < 0 or cj.min() < 0 or ci.max() >= n or cj.max() >= n):
                 raise ConfigurationError(f"contact indices must be in [0, {n - 1}]")
-            rij = self._min_image(x[ci] - x[cj])
+            if len(contacts) == 5:
+                rij = _arr("contact branch", contacts[4], (c, 3))
+            else:
+                rij = self._min_image(x[ci] - x[cj])
             si, sj = sel[ci], sel[cj]
             both = si & sj
             # full branch lines
@@ -359,7 +379,11 @@ class CG:
             ipts, ivals = [], []
             for side, idx, sign in ((si & ~sj, ci, 1.0), (sj & ~si, cj, -1.0)):
                 xi = x[idx[side]]
-                arm = self._min_image(xi - cp[side])
+                if len(contacts) == 5 and sign < 0:
+                    # j's arm from i's (short: the minimum image is exact) and the branch
+                    arm = self._min_image(x[ci[side]] - cp[side]) - rij[side]
+                else:
+                    arm = self._min_image(xi - cp[side])
                 fk = sign * cf[side]
                 la.append(xi)
                 lb.append(xi - arm)
@@ -440,11 +464,21 @@ class CG:
         return data
 
     def _images(self, geo, vals):
-        """Replicate items near a face of a resolved periodic direction, shifted by +-L."""
+        """Replicate items near a face of a resolved periodic direction, shifted by +-L. Under
+        Lees-Edwards (``self._le`` = (flow, gradient, offset)) with the flow axis resolved,
+        the gradient axis goes first and its images are shifted by +-offset along the flow
+        (the image of an item near the bottom sits above the top, offset downstream)."""
         g = self.grid
         L = g.hi - g.lo
         c = self.function.cutoff
-        for k in g.dims:
+        le = getattr(self, "_le", None)
+        dims = [int(k) for k in g.dims]
+        if le is not None and le[0] in dims and le[1] in dims:
+            dims.remove(le[1])
+            dims.insert(0, le[1])
+        else:
+            le = None
+        for k in dims:
             if not self.periodic[k]:
                 continue
             lo = np.minimum.reduce([p[:, k] for p in geo])
@@ -454,6 +488,8 @@ class CG:
                 for q, p in enumerate(geo):
                     pp = p[near].copy()
                     pp[:, k] += shift
+                    if le is not None and k == le[1]:
+                        pp[:, le[0]] += np.sign(shift) * le[2]
                     new_geo[q].append(pp)
                 new_vals.append(vals[near])
             geo = tuple(np.concatenate(p) for p in new_geo)

@@ -22,7 +22,9 @@ What is coarse-grained at each evaluation (SI units, compression-positive stress
 
 The state is that after the last completed step (positions, velocities and forces of the same
 time). Periodic axes of the simulation are passed to the CG (minimum-image branch vectors).
-With Lees-Edwards boundaries the branch vectors across the sheared face are not corrected.
+With Lees-Edwards boundaries the pairs across the sheared face take the engine's branch vectors
+(``sim.contacts()["branch"]``: the image shifted by the offset along the flow), and images of
+items across that face sit downstream by the offset where the grid resolves flow and gradient.
 
 Output as it goes (``file=`` text in the ``.stat`` format of :func:`pydpm.cg.write_stat`,
 ``hdf5=`` in the layout of :func:`pydpm.cg.write_hdf5`): without averaging every evaluation is
@@ -62,7 +64,8 @@ lattice extended by the cutoff and a margin (the skin: how far particles stray b
 period between the engine's rebuilds) as if open, and the extension folded onto the points a
 period away; the pairs across the period add ``s f (x) r / r_z`` (s the image) to every point,
 which the per-particle form leaves out (the records' own pair loops scatter them whole instead).
-Under Lees-Edwards a periodic resolved axis takes the general path. The time average equals the mean of
+Under Lees-Edwards the engine writes light records and the accumulator forms the branch vectors
+with the shifted images itself (``CGView.le_s``). The time average equals the mean of
 :meth:`CG.evaluate` on every evaluated step's ``sim.contacts()`` to round-off
 (``tests/test_cg_compiled.py``, ``tests/test_cg_pair_sums.py``), and the trajectory is
 unchanged (bit for bit). ``latest`` is then the state at the end of the run (coarse-grained when
@@ -120,12 +123,13 @@ def simulation_arrays(sim, contacts=True):
         c = sim.contacts()
         j = c["j"]
         pp = j >= 0
+        # the engine's branch vectors (exact under Lees-Edwards, whose images shift)
         if pp.all():
-            pair = (c["i"], j, c["force"], c["point"])
+            pair = (c["i"], j, c["force"], c["point"], c["branch"])
             wall = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
         else:
             wk = ~pp
-            pair = (c["i"][pp], j[pp], c["force"][pp], c["point"][pp])
+            pair = (c["i"][pp], j[pp], c["force"][pp], c["point"][pp], c["branch"][pp])
             wall = (c["i"][wk], c["force"][wk], c["point"][wk])
     return p.position, p.velocity, p.mass, p.radius, p.species, pair, wall
 
@@ -133,8 +137,9 @@ def simulation_arrays(sim, contacts=True):
 def evaluate_simulation(cg: CG, sim, mask=None, contacts=True) -> Fields:
     """Coarse-grain the current state of ``sim`` with the CG object ``cg`` (one snapshot)."""
     x, v, m, a, sp, pair, wall = simulation_arrays(sim, contacts)
+    le = _le_args(sim)
     return cg.evaluate(x, v, m, a, species=sp, contacts=pair, walls=wall, mask=mask,
-                       time=float(sim.time))
+                       time=float(sim.time), lees_edwards=le if le[0] >= 0 else None)
 
 
 # block layout of the fused kernel's output (name, per-point shape), see _k.runtime_sum
@@ -211,7 +216,7 @@ class _Fused:
         _k.runtime_sum(p.position, p.velocity, p.mass, p.radius, *recs, self.Lper, self.dlo,
                        self.dhi, self.dims, self.gmin, self.gh, self.gn, f.ftype, f.cutoff,
                        f.width, self.norm, self.acc[:n], self.gidx[:n], self.work, self.gwork,
-                       self.gradients, REGROUP_TOL, out, gout)
+                       self.gradients, REGROUP_TOL, out, gout, *_le_args(sim))
         data = {}
         off = 0
         for name, shape in FUSED_LAYOUT:
@@ -228,6 +233,15 @@ class _Fused:
             for name, shape in FUSED_GRADIENT_LAYOUT:
                 data[name] = np.zeros((G,) + shape)
         return data
+
+
+def _le_args(sim):
+    """(flow axis, gradient axis, offset) of the simulation's Lees-Edwards boundaries, or
+    (-1, 0, 0.0) without."""
+    e = sim.engine
+    if getattr(e, "le_on", 0):
+        return int(e.le_f), int(e.le_g), float(e.le_offset)
+    return -1, 0, 0.0
 
 
 def _evaluate_all(cg: CG, sim, contacts=True) -> Fields:
@@ -345,8 +359,6 @@ def _compiled_reason(rcg, sim):
     per = tuple(sim.periodic) if rcg.periodic is None else tuple(rcg.periodic)
     dz = int(g.dims[0])
     if per[dz]:
-        if getattr(sim, "lees_edwards", None) is not None:
-            return "a periodic resolved axis under Lees-Edwards uses the general CG"
         lo, hi = sim.domain
         if not (np.isclose(g.min[0], lo[dz]) and np.isclose(g.max[0], hi[dz])):
             return ("a periodic resolved axis needs grid points from the domain's lo to hi "
@@ -662,7 +674,7 @@ class RuntimeCG:
     def attach_compiled(self, sim) -> bool:
         """Called by ``Simulation.run`` at its start: if this object can accumulate in the
         compiled step loop (``average="time"``, no ``keep``, no selection, a 1D Cartesian grid
-        (on a periodic axis from the domain's lo to hi, not under Lees-Edwards), no gradients,
+        (on a periodic axis from the domain's lo to hi), no gradients,
         ``every_steps``, a serial run; and
         ``compiled`` is not False), prepare its :class:`pydpm._ext.cg.Accumulator` and return
         True. The engine then calls it after every ``every_steps``-th step without returning
