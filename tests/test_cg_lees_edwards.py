@@ -128,3 +128,22 @@ def test_compiled_accumulation_equals_post_processing(axis, fname, fabric):
         scale = max(np.abs(ref[name]).max(), 1e-300)
         assert np.abs(arr - ref[name]).max() <= 1e-12 * scale, name
     assert np.abs(comp.average.contact_stress).max() > 0
+
+
+def test_snapshot_post_processing_takes_the_branch_from_the_contact_geometry(sheared,
+                                                                             tmp_path):
+    # files do not record the offset: pairs whose minimum image disagrees with their normal
+    # and overlap take the contact geometry (through an HDF5 file and back)
+    import pydpm
+    from pydpm.cg.post import evaluate_snapshot
+
+    vir, _, _ = geometric_virial(sheared)
+    path = tmp_path / "le.h5"
+    w = pydpm.io.HDF5(path)
+    w.write(sheared.snapshot())
+    w.close()
+    with pydpm.io.Trajectory(path) as traj:
+        snap = traj[0]
+    g = cg.Grid("O", domain=sheared.domain)
+    res = evaluate_snapshot(cg.CG(g, cg.Lucy(1e-3), periodic=(True,) * 3), snap)
+    assert np.abs(res.contact_stress.reshape(3, 3) - vir).max() <= 1e-12 * np.abs(vir).max()

@@ -55,6 +55,33 @@ def _split(contacts):
     return pair, wall
 
 
+# a pair whose minimum-image branch vector is further than this fraction of its length from
+# its contact geometry's (normal times centre distance) takes the latter
+_BRANCH_TOL = 1e-4
+
+
+def _with_branch(cg, x, radius, contacts, pair):
+    """The pairs with branch vectors where the snapshot's contact geometry says the minimum
+    image is wrong: a pair across the sheared face of a Lees-Edwards run, whose image is
+    shifted along the flow (files do not record the shift). The branch is normal (unit from j
+    to i) times r_i + r_j - overlap; other pairs keep x_i - x_j (minimum image)."""
+    if pair is None or not len(pair[0]):
+        return pair
+    pp = contacts.j >= 0
+    nrm, ov = contacts.normal[pp], contacts.overlap[pp]
+    i, j = pair[0], pair[1]
+    r = cg._min_image(x[i] - x[j])
+    if not np.any(nrm):
+        return pair
+    geo = nrm * (radius[i] + radius[j] - ov)[:, None]
+    far = np.linalg.norm(r - geo, axis=1) > _BRANCH_TOL * np.linalg.norm(geo, axis=1)
+    far &= np.linalg.norm(nrm, axis=1) > 0.5
+    if not far.any():
+        return pair
+    r[far] = geo[far]
+    return pair + (r,)
+
+
 def _masses(parts, dim, density):
     m = np.asarray(parts.mass, dtype=float)
     if density is None:
@@ -95,6 +122,9 @@ def snapshot_arrays(snapshot, contacts=None, density=None):
 def evaluate_snapshot(cg: CG, snapshot, contacts=None, density=None, mask=None) -> Fields:
     """Coarse-grain one :class:`pydpm.io.Snapshot` with the CG object ``cg``."""
     x, v, m, a, sp, pair, wall = snapshot_arrays(snapshot, contacts, density)
+    c = snapshot.contacts if contacts is None else contacts
+    if c is not None and len(c):
+        pair = _with_branch(cg, x, a, c, pair)
     return cg.evaluate(x, v, m, a, species=sp, contacts=pair, walls=wall, mask=mask,
                        time=snapshot.time)
 
