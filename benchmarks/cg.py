@@ -171,6 +171,7 @@ LABELS = {"record": "before its time window (hook call only)",
           "lucy_kinetic": "Lucy: density, velocity, kinetic stress",
           "lucy": "Lucy: + contact stress",
           "lucy_all": "Lucy: all fields",
+          "lucy_x": "Lucy + contact stress, X grid (periodic axis)",
           "gauss_kinetic": "Gaussian: density, velocity, kinetic stress",
           "gauss": "Gaussian: + contact stress",
           "python": "Python path (compiled=False), all fields"}

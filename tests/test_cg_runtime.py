@@ -413,7 +413,7 @@ def test_the_runtime_benchmark_pairs_every_variant_with_steps_without_cg(threads
     # accumulation time; the scene's contacts are counted
     from pydpm.cg import runtime as rt
     r = rt.benchmark(n=400, npoints=20, steps=2, rounds=3, python_path=False, threads=threads)
-    names = ("record", "lucy", "lucy_kinetic", "lucy_all", "gauss", "gauss_kinetic")
+    names = ("record", "lucy", "lucy_kinetic", "lucy_all", "lucy_x", "gauss", "gauss_kinetic")
     assert r["n"] == 400 and r["threads"] == threads and r["contacts_count"] > 0
     assert 0 < r["step"] < math.inf
     for k in names:

@@ -905,7 +905,7 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
     keeps the closing kick fused, so this is the hook call alone), ``lucy``,
     ``lucy_kinetic`` (density, velocity, kinetic stress: no contacts recorded), ``lucy_all``
     (every field: also boundary stress and traction, fabric, coordination, volume fraction),
-    ``gauss``, ``gauss_kinetic``, and with ``python_path`` ``python`` (the Python-level
+    ``lucy_x`` (as ``lucy`` on an X grid of ``npoints``: the scene's periodic x axis), ``gauss``, ``gauss_kinetic``, and with ``python_path`` ``python`` (the Python-level
     evaluation every step: ``compiled=False``, all fields, one-step blocks); ``fraction_X`` the
     median over the rounds of X / (its neighbouring steps without CG) - 1 for each (the target
     is < 0.2) and ``quartiles_X`` the 25 and 75 % points of the same, ``acc_X`` the CPU time of one compiled
@@ -927,6 +927,8 @@ def benchmark(n=10_000, npoints=100, cutoff=2e-3, steps=20, rounds=5, seed=0, si
         "lucy": RuntimeCG(grid, Lucy(cutoff), average="time", fields=BENCH_FIELDS),
         "lucy_kinetic": RuntimeCG(grid, Lucy(cutoff), average="time", fields=kin),
         "lucy_all": RuntimeCG(grid, Lucy(cutoff), average="time"),
+        "lucy_x": RuntimeCG(Grid("X", domain=sim.domain, n=npoints), Lucy(cutoff),
+                            average="time", fields=BENCH_FIELDS),
         "gauss": RuntimeCG(grid, Gaussian(cutoff / 3), average="time", fields=BENCH_FIELDS),
         "gauss_kinetic": RuntimeCG(grid, Gaussian(cutoff / 3), average="time", fields=kin),
     }
