@@ -2848,19 +2848,20 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             else:
                 line_item(1, &za, &zb, vw.pdir + 11 * q + 2, AC_CS, 0, ft, c, w, norm, s.pc,
                           &s.gmin, &s.gh, &s.G, dstride, W, NULL, False)
+        # the pairs across the period of a periodic axis (pairsum.h): s T on every point of
+        # the period, from rows n and n + 1 of the sums; cleared here in any case (the engine
+        # fills them whenever its axis dz is periodic; the particle kernel clears 0 .. n-1)
+        bi = <double*>vw.psum + vw.pw * n
+        for m in range(9):
+            B[m] = tot * (bi[m] + bi[vw.pw + m])
+            bi[m] = 0.0
+            bi[vw.pw + m] = 0.0
         if s.perz:
-            # the pairs across the period (pairsum.h): s T on every point of the period, from
-            # rows n and n + 1 of the sums (cleared here; the particle kernel clears 0 .. n-1)
-            bi = <double*>vw.psum + vw.pw * n
-            for m in range(9):
-                B[m] = tot * (bi[m] + bi[vw.pw + m])
-                bi[m] = 0.0
-                bi[vw.pw + m] = 0.0
             for g in range(s.K, s.K + s.Gout - 1):
                 row = W + g * NW + AC_CS
                 for m in range(9):
                     row[m] += B[m]
-            B[9] = 0.0
+        B[9] = 0.0
     elif P and cst and poly and not fab:
         # ---- particle pairs, lean loop (polynomial function, no fabric): per-particle sums
         # -+ f (x) r / r_z in rows of 9 (the moments use the non-compact Phi: no steps)
@@ -3338,17 +3339,24 @@ def set_wide(bint on):
 def fold_period(W, int G, int K):
     """The sums on a periodic axis' extended lattice (G + 2 K points, K below the grid) folded
     onto the G grid points that span the period (N = G - 1 spacings): point g gets every lattice
-    point g + n N (n whole) the lattice holds."""
+    point K + g + n N (n whole) the lattice holds, less the last lattice point (beyond every
+    particle's reach: the saturated sum of the non-compact Phi, zero for the compact fields)
+    for each of those with n >= 1 (the periodic antiderivative's Phi(u + n L) - 1 terms)."""
     W = np.asarray(W)
-    cdef int N = G - 1, g, m
+    cdef int N = G - 1, g, m, m0, above
     out = np.zeros((G,) + W.shape[1:])
+    top = W[W.shape[0] - 1]
     for g in range(G):
-        m = K + g
+        m0 = K + g
+        m = m0
         while m - N >= 0:
             m -= N
+        above = 0
         while m < W.shape[0]:
             out[g] += W[m]
+            above += m > m0
             m += N
+        out[g] -= above * top
     return out
 
 
