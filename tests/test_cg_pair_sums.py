@@ -356,14 +356,21 @@ def test_threaded_halves_of_the_particle_kernel_give_the_same_average(fname, fie
     assert np.abs(out[2].density).max() > 0
 
 
-def closed_box(n=150, seed=7):
-    """n beads dropped into a closed box (no periodic axis) under gravity tilted towards the
-    x = 0 and y = 0 walls: contacts at every orientation, resolvable along any axis."""
+def linear_species(e, mu, tc=2e-3):
+    """One species "g" (2000 kg/m^3), linear viscoelastic with restitution e and contact time
+    tc for 1 mm beads, sliding friction mu."""
     species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
                                   tangential=laws.SlidingFriction())
     g = species.add("g", density=2000.0)
     species["g", "g"] = laws.LinearViscoelastic.from_collision(
-        tc=2e-3, e=0.1, mass=g.mass(1e-3)) | {"mu": 0.5}
+        tc=tc, e=e, mass=g.mass(1e-3)) | {"mu": mu}
+    return species
+
+
+def closed_box(n=150, seed=7):
+    """n beads dropped into a closed box (no periodic axis) under gravity tilted towards the
+    x = 0 and y = 0 walls: contacts at every orientation, resolvable along any axis."""
+    species = linear_species(0.1, 0.5)
     B = 0.012
     sim = pydpm.Simulation(species, domain=((0, 0, 0), (B, B, 0.03)), seed=seed, skin=3e-4,
                            gravity=(-4.0, -3.0, -9.81))

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 import pydpm
-from pydpm import cg, laws
+from pydpm import cg
 
 from test_cg_compiled import PostEachStep
-from test_cg_pair_sums import FIELDS, compare, falling
+from test_cg_pair_sums import FIELDS, compare, falling, linear_species
 from test_cg_runtime import L
 
 FUNCTIONS = {"lucy": cg.Lucy(2e-3), "linear": cg.Linear(2e-3), "gauss": cg.Gaussian(0.7e-3)}
@@ -22,11 +22,7 @@ FUNCTIONS = {"lucy": cg.Lucy(2e-3), "linear": cg.Linear(2e-3), "gauss": cg.Gauss
 def periodic_box(n=216, seed=4, threads=None):
     """n beads in a box periodic along all three axes, packed tighter than touching and let
     go without gravity: contacts at every orientation, many across each period."""
-    species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
-                                  tangential=laws.SlidingFriction())
-    g = species.add("g", density=2000.0)
-    species["g", "g"] = laws.LinearViscoelastic.from_collision(
-        tc=2e-3, e=0.5, mass=g.mass(1e-3)) | {"mu": 0.3}
+    species = linear_species(0.5, 0.3)
     B = 0.011
     kw = {} if threads is None else {"threads": threads}
     sim = pydpm.Simulation(species, domain=((0, 0, 0), (B, B, B)), periodic=(True,) * 3,
