@@ -105,9 +105,11 @@ def test_images_across_the_sheared_face_sit_downstream(sheared):
 @pytest.mark.parametrize("axis", ["X", "Y", "Z"])
 @pytest.mark.parametrize("fname,fabric", [("lucy", False), ("lucy", True), ("gauss", True)])
 def test_compiled_accumulation_equals_post_processing(axis, fname, fabric):
-    # the engine writes light records under Lees-Edwards; the accumulator's lean pair loop
-    # (Lucy without fabric) and its general one (fabric, the Gaussian) form the branch vectors
-    # with the shifted images
+    # along the gradient and vorticity axes the engine's pair-sum pass shifts the images
+    # across the sheared face (pairsum.h); along the flow axis (and for an accumulator that
+    # reads records: the Gaussian with fabric) the engine writes light records and the
+    # accumulator's lean pair loop (Lucy without fabric) or its general one forms the branch
+    # vectors with the shift
     a, b = cell(L=L, rate=200.0, n_side=8), cell(L=L, rate=200.0, n_side=8)
     for sim in (a, b):
         sim.run(time=0.005, progress=False)
@@ -120,9 +122,12 @@ def test_compiled_accumulation_equals_post_processing(axis, fname, fabric):
     post = PostEachStep(comp.cg_for(b), 1, t_min)
     a.writers[:] = [comp]
     b.writers[:] = [post]
+    p0 = a.engine.psum_passes
     a.run(steps=12, progress=False)
     b.run(steps=12, progress=False)
     assert comp.compiled is not None and comp.average.meta["averaged"] == post.count == 12
+    sums = comp.compiled.pair_sums is not None and axis != "X"
+    assert a.engine.psum_passes - p0 == (13 if sums else 0)
     ref = post.mean()
     for name, arr in comp.average.data.items():
         scale = max(np.abs(ref[name]).max(), 1e-300)

@@ -29,8 +29,10 @@ that pair's far end at x_j, a whole period from x_i - r, which with the periodic
 of phi (Phi(u + L) = Phi(u) + 1) misses s T on every point; the hook adds it (pairsum.h; psum
 has at least n + 2 rows). The hook must leave rows 0 .. n + 1 of ``psum`` zero when it returns
 (it clears them as it reads them); the engine keeps them zero between passes. Under
-Lees-Edwards (its images shift) the engine writes light records instead and the view's
-``psum`` is NULL. ``threads`` is the engine's thread count (0: serial): a hook may run an OpenMP
+Lees-Edwards the pass shifts an image across the sheared face along the flow, as the pair loop
+does; with the flow axis as dz (the far end of such a pair moves by a fraction of the period)
+the engine writes light records instead and the view's ``psum`` is NULL (the view's ``le_f``,
+``le_g``, ``le_s`` let the hook form the branch vectors). ``threads`` is the engine's thread count (0: serial): a hook may run an OpenMP
 region of that many threads (the engine is between passes); its result must not depend on the
 count (pydpm._ext.cg: fixed chunks).
 """

@@ -2298,8 +2298,10 @@ cdef class Engine:
         self._fill_ctx(&c, record, dt_hist, pred)
         if record & CG_REC_PSUM:
             # pair sums after every pair loop (serial or threaded, fast or generic); under
-            # Lees-Edwards (its images shift) light records (cg_hook.pxd)
-            if not c.le_on:
+            # Lees-Edwards with the flow axis resolved (the far end of a pair across the
+            # sheared face is shifted along it by a fraction of the period) light records
+            # (cg_hook.pxd)
+            if not c.le_on or c.psum_dz != c.le_f:
                 # the hook clears the rows it reads (cg_hook.pxd); cleared here only if the
                 # last sums were not handed to it
                 if self.psum_dirty:
@@ -2565,7 +2567,8 @@ cdef class Engine:
         c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper, c.L[0],
                                 c.L[1], c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum,
                                 c.pdir, c.nd, 1 if self.per[c.psum_dz] else 0,
-                                c.psum + c.pw * self.n)
+                                c.psum + c.pw * self.n, c.le_f if c.le_on else -1, c.le_g,
+                                c.le_s)
         if f != NULL:
             psum_force_column(c, self.n, f)
 
@@ -2604,7 +2607,7 @@ cdef class Engine:
                 c.img + 3 * lo if c.img != NULL else NULL, c.anyper, c.L[0], c.L[1], c.L[2],
                 c.psum_dz, w == 18, c.psum_tol, ps, c.pdir + 11 * (c.nd if ch == 0 else lo), 0,
                 1, 0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch,
-                perz, ps + w * (self.n + ch))
+                perz, ps + w * (self.n + ch), c.le_f if c.le_on else -1, c.le_g, c.le_s)
         for ch in range(2):
             for r0 in range(fr[2 * ch], fr[2 * ch + 1] + 1):
                 for m in range(w):
@@ -2968,13 +2971,14 @@ cdef extern from *:
                          const double* pfl, const double* x, const signed char* img,
                          int anyper, double L0, double L1, double L2, int dz, int fab,
                          double tol, double* psum, double* pdir, int nd, int perz,
-                         double* corr) noexcept nogil
+                         double* corr, int lef, int leg, double les) noexcept nogil
     int pydpm_psum_light_split(long na, const int* act, const int* pi, const int* pj,
                                const double* pfl, const double* x, const signed char* img,
                                int anyper, double L0, double L1, double L2, int dz, int fab,
                                double tol, double* psum, double* pdir, int nd, int split,
                                long lo, long hi, double* psum2, long* fr,
-                               int perz, double* corr) noexcept nogil
+                               int perz, double* corr, int lef, int leg,
+                               double les) noexcept nogil
 
 
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:

@@ -162,7 +162,8 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     const double *__restrict pfl, const double *__restrict x, const signed char *__restrict img,
     int anyper, double L0, double L1, double L2, const int dz, const int fab, double tol,
     double *__restrict psum, double *__restrict pdir, int nd, const int split, long lo,
-    long hi, double *__restrict psum2, long *__restrict fr, int perz, double *__restrict corr)
+    long hi, double *__restrict psum2, long *__restrict fr, int perz, double *__restrict corr,
+    int lef, int leg, double les)
 {
     const int pw = fab ? 18 : 10;
     long fmin = fr[0], fmax = fr[1];
@@ -177,6 +178,17 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
                 r0 += g[0] * L0;
                 r1 += g[1] * L1;
                 r2 += g[2] * L2;
+                if (lef >= 0 && g[leg]) {
+                    /* Lees-Edwards: the image across the sheared face is shifted along the
+                       flow (lef != dz: the engine reads light records for a flow axis) */
+                    const double sh = g[leg] * les;
+                    if (lef == 0)
+                        r0 += sh;
+                    else if (lef == 1)
+                        r1 += sh;
+                    else
+                        r2 += sh;
+                }
                 cross = perz ? g[dz] : 0;
             } else {
                 r0 = r0 + 0.0;
@@ -248,13 +260,14 @@ static int pydpm_psum_light_split(long na, const int *act, const int *pi, const 
                                   int anyper, double L0, double L1, double L2, int dz, int fab,
                                   double tol, double *psum, double *pdir, int nd, int split,
                                   long lo, long hi, double *psum2, long *fr, int perz,
-                                  double *corr)
+                                  double *corr, int lef, int leg, double les)
 {
     fr[0] = 0x7fffffffL;
     fr[1] = -1;
 #define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0,  \
                                                   L1, L2, DZ, FAB, tol, psum, pdir, nd, S, lo, \
-                                                  hi, psum2, fr, perz, corr)
+                                                  hi, psum2, fr, perz, corr, lef, leg, \
+                                                  les)
 #define PYDPM_PSL_DZ(FAB, S) (dz == 2 ? PYDPM_PSL(2, FAB, S)                                 \
                               : (dz == 0 ? PYDPM_PSL(0, FAB, S) : PYDPM_PSL(1, FAB, S)))
     if (split)
@@ -269,11 +282,12 @@ static int pydpm_psum_light(long na, const int *act, const int *pi, const int *p
                             const double *pfl, const double *x, const signed char *img,
                             int anyper, double L0, double L1, double L2, int dz, int fab,
                             double tol, double *psum, double *pdir, int nd, int perz,
-                            double *corr)
+                            double *corr, int lef, int leg, double les)
 {
     long fr[2];
     return pydpm_psum_light_split(na, act, pi, pj, pfl, x, img, anyper, L0, L1, L2, dz, fab,
-                                  tol, psum, pdir, nd, 0, 0, 0, psum, fr, perz, corr);
+                                  tol, psum, pdir, nd, 0, 0, 0, psum, fr, perz, corr, lef, leg,
+                                  les);
 }
 
 #endif

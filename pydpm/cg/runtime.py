@@ -42,8 +42,8 @@ step writes light records (active flag and force of each pair; force and contact
 wall contact), only if a requested field needs contacts; with a polynomial function and contact
 stress the engine instead sums ``-+ f (x) r / r_z`` per particle in a lean pass over its
 light records after the pair loop (``Accumulator.pair_sums``, ``_ext/cg_hook.pxd``), so the
-accumulator has no pair loop (under Lees-Edwards it reads records and sums them
-itself). Only the field groups the ``fields`` names need are
+accumulator has no pair loop (under Lees-Edwards along the flow axis it reads records and
+sums them itself). Only the field groups the ``fields`` names need are
 computed (e.g. ``fields=("density", "velocity", "kinetic_stress")`` records no contacts).
 Polynomial functions (Lucy, linear, Heaviside) accumulate per *bucket* of particles (same first
 grid point at or above, same first point within reach below and above) the moments
@@ -64,8 +64,9 @@ lattice extended by the cutoff and a margin (the skin: how far particles stray b
 period between the engine's rebuilds) as if open, and the extension folded onto the points a
 period away; the pairs across the period add ``s f (x) r / r_z`` (s the image) to every point,
 which the per-particle form leaves out (the records' own pair loops scatter them whole instead).
-Under Lees-Edwards the engine writes light records and the accumulator forms the branch vectors
-with the shifted images itself (``CGView.le_s``). The time average equals the mean of
+Under Lees-Edwards the pass shifts the images across the sheared face along the flow; along the
+flow axis the engine writes light records and the accumulator forms the branch vectors with the
+shifted images itself (``CGView.le_s``). The time average equals the mean of
 :meth:`CG.evaluate` on every evaluated step's ``sim.contacts()`` to round-off
 (``tests/test_cg_compiled.py``, ``tests/test_cg_pair_sums.py``), and the trajectory is
 unchanged (bit for bit). ``latest`` is then the state at the end of the run (coarse-grained when
