@@ -27,6 +27,12 @@ Python-level path for comparison; writes ``docs/charts/cg_runtime.png``. With ``
 same on the scene with Hertz contacts and Mindlin friction (the engine's generic pair loop, a
 step about 2.5 times as long), ``docs/charts/cg_runtime_hertz.png``. With ``--threads N`` on N
 engine threads, wall time (``docs/charts/cg_runtime_threadsN.png``, or ``_hertz_threadsN``).
+
+Kernel mode, ``python benchmarks/cg.py --kernel``: one compiled accumulation of the particle
+part alone (Lucy, density/velocity/kinetic stress, Z grid of 100 points) on the benchmark
+scene's state, repeated in one process with the AVX-512 forms on and off
+(``pydpm._ext.cg.set_wide``: the bucket keys 8 at a time; on a machine without AVX-512 both
+are the same); the least and the median time per accumulation of each.
 """
 from __future__ import annotations
 
@@ -252,8 +258,48 @@ def runtime_chart(data):
     print("wrote", out)
 
 
+def kernel(rounds=40, reps=20):
+    import math as _m
+
+    from pydpm._ext import cg as K
+    from pydpm.cg import Grid, Lucy
+    from pydpm.cg import runtime as rt
+
+    sim = rt.benchmark_scene(10_000, 0)
+    sim.run(steps=2, progress=False)
+    p = sim.particles
+    x, v, r = (np.ascontiguousarray(a) for a in (p.position, p.velocity, p.radius))
+    e0, u0 = np.zeros(0, np.int32), np.zeros(0, np.uint8)
+    grid = Grid("Z", domain=sim.domain, n=100)
+    f = Lucy(2e-3)
+    acc = K.Accumulator(2, float(grid.gmin[0]), float(grid.gh[0]), 100, int(f.ftype),
+                        float(f.cutoff), float(f.width), float(f.norm(1) / grid.averaged_length),
+                        np.zeros(3), 1 | 2 | 4, -_m.inf, _m.inf, 1e-4, 1)
+    acc.bind(p.mass, p.n)
+    had = K.set_wide(True)
+    res = {True: [], False: []}
+    try:
+        for _ in range(rounds):
+            for wide in (True, False):
+                K.set_wide(wide)
+                t0 = time.perf_counter()
+                for _ in range(reps):
+                    acc.accumulate_arrays(x, v, r, e0, e0, u0, np.zeros((0, 3)), e0, u0,
+                                          np.zeros((0, 6)), 0.0)
+                res[wide].append((time.perf_counter() - t0) / reps)
+    finally:
+        K.set_wide(had)
+    print(f"particle kernel (Lucy, density/velocity/kinetic stress, Z grid of 100 points), "
+          f"{p.n} particles, {rounds} alternating rounds of {reps}:")
+    for wide in (True, False):
+        print(f"  AVX-512 forms {'on ' if wide else 'off'}: least {1e6 * min(res[wide]):7.1f} us, "
+              f"median {1e6 * float(np.median(res[wide])):7.1f} us per accumulation")
+
+
 if __name__ == "__main__":
-    if "--runtime-chart" in sys.argv[1:]:
+    if "--kernel" in sys.argv[1:]:
+        kernel()
+    elif "--runtime-chart" in sys.argv[1:]:
         runtime_chart(sys.argv[sys.argv.index("--runtime-chart") + 1])
     elif "--runtime" in sys.argv[1:]:
         th = 0

@@ -1521,6 +1521,71 @@ cdef extern from *:
         return 0;
     }
 
+    /* The bucket keys and t of particles k0 .. n-1 (cg_poly_key for each), 8 at a time with
+       AVX-512 (x86-64 with GCC; the caller checks cg_use_wide): the z of 8 particles from three
+       loads and two permutes, the clamped form of cg_poly_key (inside the grid the same key),
+       t with the same fused multiply-add as the v4 clone's scalar form; the rest one by one.
+       Returns 2 if a z is NaN or a bucket offset out of range (as cg_poly_key), else 0. */
+    #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 11
+    #include <immintrin.h>
+    #define CG_KEYS8 1
+    __attribute__((target("avx512f,avx512dq,avx512vl,fma"))) static int cg_poly_keys8(
+        int n, const double *__restrict x, int dz, double gmin, double gh, double ih, int G,
+        int ci, double cf, double tb, int A1, int *__restrict skey, double *__restrict stt)
+    {
+        const __m512d vg = _mm512_set1_pd(gmin), vih = _mm512_set1_pd(ih);
+        const __m512d vtb = _mm512_set1_pd(tb), vntb = _mm512_set1_pd(-tb);
+        const __m512d vcf = _mm512_set1_pd(cf), vcf1 = _mm512_set1_pd(1.0 - cf);
+        const __m512d vgh = _mm512_set1_pd(gh);
+        const __m256i one = _mm256_set1_epi32(1), zero = _mm256_setzero_si256();
+        const __m256i vG = _mm256_set1_epi32(G), vci = _mm256_set1_epi32(ci);
+        const __m256i vA1 = _mm256_set1_epi32(A1);
+        long long ja[8], jb[8];
+        for (int i = 0; i < 8; i++) {
+            const int e = dz + 3 * i;          /* the z of particle i among the 24 loaded */
+            ja[i] = e < 16 ? e : 0;             /* from the first two loads */
+            jb[i] = e < 16 ? i : 8 + (e - 16);  /* kept, or from the third */
+        }
+        const __m512i ia = _mm512_loadu_si512(ja), ib = _mm512_loadu_si512(jb);
+        __mmask8 bad = 0;
+        int k = 0;
+        for (; k + 8 <= n; k += 8) {
+            const double *p = x + 3 * (Py_ssize_t)k;
+            const __m512d v0 = _mm512_loadu_pd(p), v1 = _mm512_loadu_pd(p + 8);
+            const __m512d v2 = _mm512_loadu_pd(p + 16);
+            const __m512d z = _mm512_permutex2var_pd(_mm512_permutex2var_pd(v0, ia, v1), ib, v2);
+            __m512d t = _mm512_mul_pd(_mm512_sub_pd(z, vg), vih);
+            bad |= _mm512_cmp_pd_mask(t, t, _CMP_UNORD_Q);
+            t = _mm512_max_pd(vntb, _mm512_min_pd(vtb, t));
+            const __m512d ft = _mm512_roundscale_pd(t, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC);
+            const __m512d fr = _mm512_sub_pd(t, ft);
+            const __m256i g1 = _mm256_add_epi32(_mm512_cvttpd_epi32(ft), one);
+            const __mmask8 a = _mm512_cmp_pd_mask(fr, vcf, _CMP_LT_OQ);
+            const __mmask8 b = _mm512_cmp_pd_mask(fr, vcf1, _CMP_GE_OQ);
+            const __m256i g = _mm256_min_epi32(_mm256_max_epi32(g1, zero), vG);
+            const __m256i l0 = _mm256_sub_epi32(g1, vci), h0 = _mm256_add_epi32(g1, vci);
+            __m256i lo = _mm256_mask_sub_epi32(l0, a, l0, one);
+            __m256i hi = _mm256_mask_add_epi32(h0, b, h0, one);
+            lo = _mm256_min_epi32(_mm256_max_epi32(lo, zero), vG);
+            hi = _mm256_min_epi32(_mm256_max_epi32(hi, zero), vG);
+            const __m256i dl = _mm256_sub_epi32(g, lo), dh = _mm256_sub_epi32(hi, g);
+            bad |= _mm256_cmp_epu32_mask(dl, vA1, _MM_CMPINT_NLT) |
+                   _mm256_cmp_epu32_mask(dh, vA1, _MM_CMPINT_NLT);
+            const __m256i key = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_add_epi32(_mm256_mullo_epi32(g, vA1), dl), vA1), dh);
+            _mm256_storeu_si256((__m256i *)(skey + k), key);
+            const __m512d zg = _mm512_fmadd_pd(_mm512_cvtepi32_pd(g), vgh, vg);
+            _mm512_storeu_pd(stt + k, _mm512_sub_pd(z, zg));
+        }
+        for (; k < n; k++)
+            if (cg_poly_key(x[3 * k + dz], gmin, gh, ih, G, ci, cf, tb, A1, skey + k, stt + k))
+                return 2;
+        return bad ? 2 : 0;
+    }
+    #else
+    #define CG_KEYS8 0
+    #endif
+
     /* The bucket-sorted form of the particle kernel (1: default; cg_set_sorted: tests); it
        prefetches the rows of the particle CG_PF places on in sorted order */
     #define CG_PF 8
@@ -1617,6 +1682,14 @@ cdef extern from *:
         const int inter = form == 1;
         const int nbk = (G + 1) * A1 * A1;
         __builtin_memset(scnt, 0, (size_t)(nbk + 1) * sizeof(int));
+    #if CG_KEYS8
+        if (wide) {
+            if (cg_poly_keys8(n, x, dz, gmin, gh, ih, G, ci, cf, tb, A1, skey, stt))
+                return 2;
+            for (int k = 0; k < n; k++)
+                scnt[skey[k] + 1]++;
+        } else
+    #endif
         for (int k = 0; k < n; k++) {
             int key;
             double tt;
