@@ -464,3 +464,30 @@ def test_pair_sums_after_the_generic_pair_loop_equal_post_processing(fields):
         avg[th] = w.average
     for name in avg[1].data:
         assert np.array_equal(avg[1].data[name], avg[2].data[name]), name
+
+
+@pytest.mark.parametrize("threads", [None, 2])
+def test_kicked_velocities_for_the_hooks_give_the_separate_kicks_numbers(threads):
+    # a step after which a hook is due keeps its closing kick fused into the next step and
+    # hands the hooks v + h F/m (Engine vkick); with a separate kick pass instead
+    # (set_kick_view(False)) the averages and the trajectory are bit for bit the same
+    from pydpm._ext import engine as _e
+    out = {}
+    for on in (True, False):
+        old = _e.set_kick_view(on)
+        try:
+            sim = falling()
+            if threads:
+                sim.engine.set_threads(threads)
+            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
+            sim.writers[:] = [w]
+            sim.run(steps=8, progress=False)
+            out[on] = (w.average, sim.particles.position.copy(), sim.particles.velocity.copy())
+        finally:
+            _e.set_kick_view(old)
+    for name in out[True][0].data:
+        assert np.array_equal(out[True][0].data[name], out[False][0].data[name]), name
+    assert np.array_equal(out[True][1], out[False][1])
+    assert np.array_equal(out[True][2], out[False][2])
+    assert np.abs(out[True][0].momentum).max() > 0

@@ -46,7 +46,9 @@ cdef enum:
 cdef struct CGView:
     int n
     const double* x            # (n, 3)
-    const double* v            # (n, 3)
+    const double* v            # (n, 3) at the end of the step (with its closing kick: the
+                               # engine may keep the kick for its next step and hand the hooks
+                               # a kicked copy, Engine.vkick)
     const double* r            # (n,)
     int P                      # candidate pairs (0 without contacts)
     const int* pi

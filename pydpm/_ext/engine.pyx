@@ -166,6 +166,22 @@ cdef inline void rotation_increment(const double* w, double dt, double* R) noexc
         R[m] = B[m]
 
 
+cdef inline void kick_view_one(int i, double h, const unsigned char* fixed, const double* im,
+                               const double* v, const double* f, double* vk) noexcept nogil:
+    # vk = v after kick_one (the same operations), v itself for a fixed particle
+    cdef double hm
+    cdef Py_ssize_t b = 3 * <Py_ssize_t>i
+    if not fixed[i]:
+        hm = h * im[i]
+        vk[b] = v[b] + hm * f[b]
+        vk[b + 1] = v[b + 1] + hm * f[b + 1]
+        vk[b + 2] = v[b + 2] + hm * f[b + 2]
+    else:
+        vk[b] = v[b]
+        vk[b + 1] = v[b + 1]
+        vk[b + 2] = v[b + 2]
+
+
 cdef inline void kick_one(int i, double h, const unsigned char* fixed, const double* im,
                           const double* ii, double* v, double* w, const double* f,
                           const double* t) noexcept nogil:
@@ -456,6 +472,8 @@ cdef class Engine:
     # _steps' fused passes: the closing kick of the last step is still to be applied (by the
     # next _kick_drift); F = m g and T = 0 already (the next _forces skips its first pass)
     cdef bint kick_pending
+    cdef bint v_view                        # the hooks read vkick (v with the pending kick)
+    cdef double[:, ::1] vkick
     cdef bint f_ready
     cdef int wcut[WCHUNKS + 1]        # threaded fast walls: chunk ch is q in [wcut[ch], ..[ch+1])
     cdef double[::1] wfbuf            # per-chunk wall force and torque sums (6 nw per chunk)
@@ -556,6 +574,8 @@ cdef class Engine:
         self.bound = True
         self.f_ready = False
         self.kick_pending = False
+        self.v_view = False
+        self.vkick = np.zeros((0, 3))
         self.n = n
         self.nlocal = n
         self.x = x
@@ -1829,11 +1849,20 @@ cdef class Engine:
             if self.nhook:
                 rec_last |= self._hooks_record(self.step + 1)
             self._forces(rec_last, self.dt, 1 if self.predict else 0)
-            if s < nmax - 1 and not self.error and not (
-                    self.nhook and self._hooks_due(self.step + 1)):
+            if s < nmax - 1 and not self.error:
                 # the closing kick goes into the next step's first pass: nothing reads v
-                # or w in between (a hook due after this step would)
-                self.kick_pending = True
+                # or w in between but a hook due after this step, which reads the
+                # velocities with the kick (vkick: v + h F/m, the kick's own numbers; a pass
+                # of half the kick's traffic: no w, T, 1/I)
+                if kick_view_on and self.nhook and self._hooks_due(self.step + 1) and \
+                        self.vkick.shape[0] >= self.n:
+                    self._kick_view()
+                    self.v_view = True
+                    self.kick_pending = True
+                elif not (self.nhook and self._hooks_due(self.step + 1)):
+                    self.kick_pending = True
+                else:
+                    self._kick()
             else:
                 self._kick()
             self.step += 1
@@ -1841,6 +1870,7 @@ cdef class Engine:
                 return s + 1
             if self.nhook:
                 self._call_hooks(-1)
+                self.v_view = False
         return nmax
 
     # ---- compiled CG hooks (see cg_hook.pxd)
@@ -1883,7 +1913,7 @@ cdef class Engine:
             self.hook_last[h] = st
             vw.n = self.n
             vw.x = &self.x[0, 0] if self.n else NULL
-            vw.v = &self.v[0, 0] if self.n else NULL
+            vw.v = (&self.vkick[0, 0] if self.v_view else &self.v[0, 0]) if self.n else NULL
             vw.r = &self.r[0] if self.n else NULL
             vw.P = 0
             vw.Q = 0
@@ -2013,6 +2043,8 @@ cdef class Engine:
         self.forces_valid = True
 
     def _alloc_light(self):
+        if self.vkick.shape[0] < self.n:
+            self.vkick = np.zeros((self.n + self.n // 4, 3))
         if self.pfl.shape[0] < max(self.npairs, 1):
             self.pfl = np.zeros((max(self.npairs, 1) + self.npairs // 4, 3))
         if self.qfl.shape[0] < max(self.nq, 1):
@@ -2094,6 +2126,23 @@ cdef class Engine:
         if self.le_on:
             self.le_offset += self.le_U * dt
         self._move_walls()
+
+    cdef void _kick_view(self) noexcept nogil:
+        # vkick = the velocities after the pending closing kick (kick_one's v, for the hooks)
+        cdef int i, n = self.n, nth = self.threads
+        cdef double h = 0.5 * self.dt
+        cdef const double* v = &self.v[0, 0] if n else NULL
+        cdef double* vk = &self.vkick[0, 0] if n else NULL
+        cdef const double* f = &self.f[0, 0] if n else NULL
+        cdef const double* im = &self.im[0] if n else NULL
+        cdef const unsigned char* fx = &self.fixed[0] if n else NULL
+        if nth <= 0:
+            for i in range(n):
+                kick_view_one(i, h, fx, im, v, f, vk)
+        else:
+            for i in prange(n, nogil=True, schedule="dynamic",
+                    chunksize=PCHUNK, num_threads=nth):
+                kick_view_one(i, h, fx, im, v, f, vk)
 
     cdef void _kick(self) noexcept nogil:
         cdef int i, n = self.n, nth = self.threads
@@ -2979,6 +3028,19 @@ cdef extern from *:
                                long lo, long hi, double* psum2, long* fr,
                                int perz, double* corr, int lef, int leg,
                                double les) noexcept nogil
+
+
+cdef bint kick_view_on = True
+
+
+def set_kick_view(bint on):
+    """Steps after which a compiled CG hook is due keep their closing kick fused into the next
+    step and hand the hooks the kicked velocities (vkick; the default), or apply the kick in a
+    pass of its own (``on`` False: tests, benchmarks). Returns the old setting."""
+    global kick_view_on
+    cdef bint old = kick_view_on
+    kick_view_on = on
+    return old
 
 
 cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexcept nogil:
