@@ -854,8 +854,10 @@ class Simulation:
         lo, hi = box
         walls = [(w.name or f"wall{k}",) + tuple(w.to_triangles(lo, hi))
                  for k, w in enumerate(self.walls)]
+        e = self.engine
+        le = (int(e.le_f), int(e.le_g), float(e.le_offset)) if e.le_on else None
         return Snapshot(self.engine.time, self.engine.step, self.dim, lo, hi, self.gravity,
-                        parts, contacts, None, elastic_energy, walls)
+                        parts, contacts, None, elastic_energy, walls, lees_edwards=le)
 
     def energies(self) -> dict:
         """Kinetic, rotational, gravitational (-g . sum m x) and elastic energy (J); under MPI

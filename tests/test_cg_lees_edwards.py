@@ -135,10 +135,13 @@ def test_compiled_accumulation_equals_post_processing(axis, fname, fabric):
     assert np.abs(comp.average.contact_stress).max() > 0
 
 
-def test_snapshot_post_processing_takes_the_branch_from_the_contact_geometry(sheared,
-                                                                             tmp_path):
-    # files do not record the offset: pairs whose minimum image disagrees with their normal
-    # and overlap take the contact geometry (through an HDF5 file and back)
+def test_snapshot_post_processing_under_lees_edwards(sheared, tmp_path):
+    # a snapshot records the run's Lees-Edwards offset (through an HDF5 file and back): its
+    # post-processing shifts the branch vectors and the images as the live one does; without
+    # the offset (older files) the pairs whose minimum image disagrees with their normal and
+    # overlap take the contact geometry
+    import dataclasses
+
     import pydpm
     from pydpm.cg.post import evaluate_snapshot
 
@@ -149,6 +152,15 @@ def test_snapshot_post_processing_takes_the_branch_from_the_contact_geometry(she
     w.close()
     with pydpm.io.Trajectory(path) as traj:
         snap = traj[0]
+    assert snap.lees_edwards == (0, 1, pytest.approx(sheared.engine.le_offset, rel=1e-15))
     g = cg.Grid("O", domain=sheared.domain)
-    res = evaluate_snapshot(cg.CG(g, cg.Lucy(1e-3), periodic=(True,) * 3), snap)
-    assert np.abs(res.contact_stress.reshape(3, 3) - vir).max() <= 1e-12 * np.abs(vir).max()
+    per = (True,) * 3
+    for s in (snap, dataclasses.replace(snap, lees_edwards=None)):
+        res = evaluate_snapshot(cg.CG(g, cg.Lucy(1e-3), periodic=per), s)
+        assert np.abs(res.contact_stress.reshape(3, 3) - vir).max() <= 1e-12 * np.abs(vir).max()
+    gxy = cg.Grid("XY", domain=sheared.domain, n=(9, 9))
+    live = evaluate_simulation(cg.CG(gxy, cg.Lucy(1.5e-3), periodic=per), sheared)
+    res = evaluate_snapshot(cg.CG(gxy, cg.Lucy(1.5e-3), periodic=per), snap)
+    for name in ("density", "momentum", "contact_stress"):
+        a, b = live.data[name], res.data[name]
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max(), name

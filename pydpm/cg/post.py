@@ -60,10 +60,24 @@ def _split(contacts):
 _BRANCH_TOL = 1e-4
 
 
+def _le_branch(cg, x, pair, le):
+    """The pairs with their branch vectors under Lees-Edwards (le: flow axis, gradient axis,
+    offset): the minimum image, an image across the sheared face shifted along the flow."""
+    fa, ga, off = le
+    if not cg.periodic[ga]:
+        return pair
+    L = cg.grid.hi - cg.grid.lo
+    r = x[pair[0]] - x[pair[1]]
+    ng = np.round(r[:, ga] / L[ga])
+    r[:, ga] -= ng * L[ga]
+    r[:, fa] -= ng * off
+    return pair + (cg._min_image(r),)
+
+
 def _with_branch(cg, x, radius, contacts, pair):
     """The pairs with branch vectors where the snapshot's contact geometry says the minimum
-    image is wrong: a pair across the sheared face of a Lees-Edwards run, whose image is
-    shifted along the flow (files do not record the shift). The branch is normal (unit from j
+    image is wrong: a pair across the sheared face of a Lees-Edwards run whose file did not
+    record the offset (the image is shifted along the flow). The branch is normal (unit from j
     to i) times r_i + r_j - overlap; other pairs keep x_i - x_j (minimum image)."""
     if pair is None or not len(pair[0]):
         return pair
@@ -123,10 +137,13 @@ def evaluate_snapshot(cg: CG, snapshot, contacts=None, density=None, mask=None) 
     """Coarse-grain one :class:`pydpm.io.Snapshot` with the CG object ``cg``."""
     x, v, m, a, sp, pair, wall = snapshot_arrays(snapshot, contacts, density)
     c = snapshot.contacts if contacts is None else contacts
-    if c is not None and len(c):
+    le = getattr(snapshot, "lees_edwards", None)
+    if le is not None and pair is not None and len(pair[0]):
+        pair = _le_branch(cg, x, pair, le)
+    elif c is not None and len(c):
         pair = _with_branch(cg, x, a, c, pair)
     return cg.evaluate(x, v, m, a, species=sp, contacts=pair, walls=wall, mask=mask,
-                       time=snapshot.time)
+                       time=snapshot.time, lees_edwards=le)
 
 
 def _finish(results, average, tmin, tmax):

@@ -6,7 +6,9 @@ Layout of ``name.h5`` (format ``pydpm-trajectory``, version 1)::
     /index/time  (S,)      f8, extendible: time of snapshot k [s]
     /index/step  (S,)      i8           time-step count
     /index/n_particles (S,) i8,  /index/n_contacts (S,) i8
-    /snapshots/000000/     attrs: time, step, dim, domain_lo, domain_hi, gravity, elastic_energy
+    /snapshots/000000/     attrs: time, step, dim, domain_lo, domain_hi, gravity, elastic_energy,
+                           lees_edwards (flow axis, gradient axis, offset; only under
+                           Lees-Edwards)
         particles/position (n,3) velocity angular_velocity force orientation (n,3) f8,
                   radius mass inertia (n,) f8, species (n,) i4, id (n,) i8, fixed (n,) bool
         contacts/i j (c,) i8, point normal force tangential_force (c,3) f8,
@@ -136,6 +138,8 @@ class HDF5(Writer):
                          ("domain_lo", s.domain_lo), ("domain_hi", s.domain_hi),
                          ("gravity", s.gravity), ("elastic_energy", s.elastic_energy)):
             g.attrs[key] = val
+        if s.lees_edwards is not None:
+            g.attrs["lees_edwards"] = np.array(s.lees_edwards, dtype=np.float64)
         gp = g.create_group("particles")
         for key in PARTICLE_FIELDS:
             self._dataset(gp, key, getattr(s.particles, key))
@@ -250,9 +254,13 @@ class Trajectory:
                 w = g["walls"][q]
                 walls.append(WallSurface(str(w.attrs["name"]), w["vertices"][()],
                                          w["triangles"][()]))
+        le = None
+        if "lees_edwards" in a:
+            v = np.asarray(a["lees_edwards"], dtype=np.float64)
+            le = (int(v[0]), int(v[1]), float(v[2]))
         return Snapshot(float(a["time"]), int(a["step"]), int(a["dim"]), a["domain_lo"],
                         a["domain_hi"], a["gravity"], parts, contacts, energies,
-                        float(a["elastic_energy"]), walls)
+                        float(a["elastic_energy"]), walls, lees_edwards=le)
 
     def __iter__(self):
         for k in range(len(self)):

@@ -181,6 +181,9 @@ class Snapshot:
     elastic_energy : float
         Elastic energy stored in the contacts [J].
     walls : list of WallSurface or (name, vertices, triangles) tuples
+    lees_edwards : (flow axis, gradient axis, offset), optional
+        Lees-Edwards boundaries of the run at this time (the images across the sheared face
+        are shifted by ``offset`` [m] along the flow axis); None without.
     """
 
     time: float
@@ -194,6 +197,7 @@ class Snapshot:
     energies: dict | None = None
     elastic_energy: float = 0.0
     walls: list = field(default_factory=list)
+    lees_edwards: tuple | None = None
 
     def __post_init__(self):
         self.time = float(self.time)
@@ -225,6 +229,17 @@ class Snapshot:
                     f"walls[{k}].triangles must index vertices 0..{len(v) - 1}")
             walls.append(WallSurface(str(name), v, t))
         self.walls = walls
+        if self.lees_edwards is not None:
+            try:
+                fa, ga, off = self.lees_edwards
+                fa, ga, off = int(fa), int(ga), float(off)
+            except (TypeError, ValueError):
+                raise ConfigurationError("lees_edwards must be (flow axis, gradient axis, "
+                                         f"offset), got {self.lees_edwards!r}") from None
+            if not (fa in (0, 1, 2) and ga in (0, 1, 2) and fa != ga and np.isfinite(off)):
+                raise ConfigurationError("lees_edwards needs two different axes 0..2 and a "
+                                         f"finite offset, got {self.lees_edwards!r}")
+            self.lees_edwards = (fa, ga, off)
 
     @property
     def n(self) -> int:
