@@ -13,7 +13,7 @@ import pytest
 from pydpm import cg
 from pydpm.cg.runtime import evaluate_simulation
 
-from test_cg_compiled import PostEachStep
+from test_cg_pair_sums import compiled_and_post
 from test_lees_edwards import cell
 
 L = 8e-3
@@ -115,19 +115,12 @@ def test_compiled_accumulation_equals_post_processing(axis, fname, fabric):
         sim.run(time=0.005, progress=False)
     f = {"lucy": cg.Lucy(1.5e-3), "gauss": cg.Gaussian(0.5e-3)}[fname]
     grid = cg.Grid(axis, domain=a.domain, n=25)
-    t_min = a.time + 0.5 * a.dt
-    comp = cg.RuntimeCG(grid, f, average="time", t_min=t_min, compiled=True,
-                        fields=("density", "velocity", "kinetic_stress", "contact_stress")
-                        + (("fabric",) if fabric else ()))
-    post = PostEachStep(comp.cg_for(b), 1, t_min)
-    a.writers[:] = [comp]
-    b.writers[:] = [post]
-    p0 = a.engine.psum_passes
-    a.run(steps=12, progress=False)
-    b.run(steps=12, progress=False)
+    fields = ("density", "velocity", "kinetic_stress", "contact_stress") + \
+        (("fabric",) if fabric else ())
+    comp, post, passes = compiled_and_post(a, b, grid, f, 12, compiled=True, fields=fields)
     assert comp.compiled is not None and comp.average.meta["averaged"] == post.count == 12
     sums = comp.compiled.pair_sums is not None and axis != "X"
-    assert a.engine.psum_passes - p0 == (13 if sums else 0)
+    assert passes == (13 if sums else 0)
     ref = post.mean()
     for name, arr in comp.average.data.items():
         scale = max(np.abs(ref[name]).max(), 1e-300)

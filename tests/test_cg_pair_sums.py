@@ -367,6 +367,21 @@ def linear_species(e, mu, tc=2e-3):
     return species
 
 
+def compiled_and_post(a, b, grid, f, steps, **kw):
+    """Two copies a, b of one run: a time-averaging RuntimeCG on a (compiled where it can be),
+    post-processing of every step on b, from half a step on; steps steps of each. Returns
+    (the RuntimeCG, the PostEachStep, the engine's pair-sum passes on a meanwhile)."""
+    t_min = a.time + 0.5 * a.dt
+    comp = cg.RuntimeCG(grid, f, average="time", t_min=t_min, **kw)
+    post = PostEachStep(comp.cg_for(b), 1, t_min)
+    a.writers[:] = [comp]
+    b.writers[:] = [post]
+    p0 = a.engine.psum_passes
+    a.run(steps=steps, progress=False)
+    b.run(steps=steps, progress=False)
+    return comp, post, a.engine.psum_passes - p0
+
+
 def closed_box(n=150, seed=7):
     """n beads dropped into a closed box (no periodic axis) under gravity tilted towards the
     x = 0 and y = 0 walls: contacts at every orientation, resolvable along any axis."""
@@ -391,17 +406,10 @@ def test_pair_sums_along_each_axis_equal_post_processing(axis):
     # post-processing of every step's records
     (a, B), (b, _) = closed_box(), closed_box()
     grid = cg.Grid(axis, domain=(np.zeros(3), np.array([B, B, 0.03])), n=40)
-    t_min = a.time + 0.5 * a.dt
-    comp = cg.RuntimeCG(grid, cg.Lucy(1.5e-3), average="time", t_min=t_min, fields=FIELDS)
-    post = PostEachStep(comp.cg_for(b), 1, t_min)
-    a.writers[:] = [comp]
-    b.writers[:] = [post]
-    p0 = a.engine.psum_passes
-    a.run(steps=10, progress=False)
-    b.run(steps=10, progress=False)
+    comp, post, passes = compiled_and_post(a, b, grid, cg.Lucy(1.5e-3), 10, fields=FIELDS)
     assert comp.compiled is not None and comp.compiled.pair_sums is not None
     assert comp.compiled.pair_sums[0] == "XYZ".index(axis)
-    assert a.engine.psum_passes - p0 == comp.count
+    assert passes == comp.count
     assert comp.average.meta["averaged"] == post.count >= 10
     compare(comp.average, post.mean(), 1e-12)
     assert np.abs(comp.average.contact_stress).max() > 0
