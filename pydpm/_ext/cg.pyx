@@ -816,25 +816,6 @@ cdef inline double min_image(double d, double L) noexcept nogil:
     return d
 
 
-cdef inline void pair_branch(const double* xi, const double* xj, const double* Lper, int lef,
-                             int leg, double les, double* r) noexcept nogil:
-    """r = x_i - x_j, the minimum image; under Lees-Edwards (lef >= 0: flow axis lef,
-    gradient axis leg, offset les) an image across the sheared face is shifted by the offset
-    along the flow axis, as the engine's pair loop forms it (x_i - x_j + image L + image_g
-    les e_f)."""
-    cdef int a
-    cdef double ng
-    for a in range(3):
-        r[a] = xi[a] - xj[a]
-    if lef >= 0 and Lper[leg] > 0.0:
-        ng = nearbyint(r[leg] / Lper[leg])
-        if ng != 0.0:
-            r[leg] = r[leg] - ng * Lper[leg]
-            r[lef] = r[lef] - ng * les
-    for a in range(3):
-        r[a] = min_image(r[a], Lper[a])
-
-
 cdef inline double shape1(int f, double t, double ic, double iw2) noexcept nogil:
     """shape at distance t (0 <= t < c) in 1D, ic = 1/c, iw2 = 1/w^2."""
     cdef double x
@@ -938,7 +919,7 @@ cdef void fast_1d(Py_ssize_t n, const double* x, const double* v, const double* 
         pg = pgeo + k * 7
         xi = x + 3 * i
         xj = x + 3 * j
-        pair_branch(xi, xj, Lper, lef, leg, les, rb)
+        cg_pair_branch(xi, xj, Lper, lef, leg, les, rb)
         r0 = rb[0]
         r1 = rb[1]
         r2 = rb[2]
@@ -1080,7 +1061,8 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
     (pass empty arrays for kinetic fields only). Lper: period per axis (0: not periodic), used
     for minimum-image branch vectors and, on resolved axes, for images across the faces of the
     domain dlo..dhi; ``le_f`` >= 0: Lees-Edwards (flow axis le_f, gradient axis le_g, offset
-    le_s), whose pair images across the sheared face are shifted along the flow (pair_branch).
+    le_s), whose pair images across the sheared face are shifted along the flow
+    (cg_pair_branch).
     Grid and function as in point_sum (norm: d = 0 means fully averaged, then ``norm`` is
     1 / domain volume).
 
@@ -1144,7 +1126,7 @@ def runtime_sum(const double[:, ::1] x, const double[:, ::1] v, const double[::1
                 continue                  # regrouped in fast_1d (the z axis is not periodic)
             fn = prec[k, 0]
             rr = 0.0
-            pair_branch(&x[i, 0], &x[j, 0], &Lper[0], le_f, le_g, le_s, r)
+            cg_pair_branch(&x[i, 0], &x[j, 0], &Lper[0], le_f, le_g, le_s, r)
             for a in range(3):
                 f[a] = fn * pgeo[k, a] + prec[k, 1 + a]
                 rr += r[a] * r[a]
@@ -2516,6 +2498,26 @@ cdef extern from *:
         return d;
     }
 
+    /* r = x_i - x_j, the minimum image (periods L, 0: not periodic); under Lees-Edwards (lef >=
+       0: flow axis lef, gradient axis leg, offset les) an image across the sheared face is
+       shifted by the offset along the flow, as the engine's pair loop forms it (x_i - x_j +
+       image L + image_g les e_f) */
+    static inline void cg_pair_branch(const double *xi, const double *xj, const double *L,
+                                      int lef, int leg, double les, double *r)
+    {
+        for (int a = 0; a < 3; a++)
+            r[a] = xi[a] - xj[a];
+        if (lef >= 0 && L[leg] > 0.0) {
+            const double ng = nearbyint(r[leg] / L[leg]);
+            if (ng != 0.0) {
+                r[leg] = r[leg] - ng * L[leg];
+                r[lef] = r[lef] - ng * les;
+            }
+        }
+        for (int a = 0; a < 3; a++)
+            r[a] = cg_min_image(r[a], L[a]);
+    }
+
     /* The lean pair loop of the polynomial path: for every active pair with |r_z| >= ctol,
        acc[i] -= f (x) r / r_z and acc[j] += f (x) r / r_z (rows of 10, the last one padding;
        pairsum.h). The pairs are sorted by i: i's share is summed in a local row while i repeats.
@@ -2538,19 +2540,9 @@ cdef extern from *:
                 continue;
             const int i = pi[k], j = pj[k];
             const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pf + 3 * k;
-            double d[3] = {xi[0] - xj[0], xi[1] - xj[1], xi[2] - xj[2]};
-            if (lef >= 0 && Lg[leg] > 0.0) {
-                /* Lees-Edwards: an image across the sheared face is shifted along the flow
-                   (as pair_branch in cg.pyx) */
-                const double ng = nearbyint(d[leg] / Lg[leg]);
-                if (ng != 0.0) {
-                    d[leg] = d[leg] - ng * Lg[leg];
-                    d[lef] = d[lef] - ng * les;
-                }
-            }
-            const double r0 = cg_min_image(d[0], L0);
-            const double r1 = cg_min_image(d[1], L1);
-            const double r2 = cg_min_image(d[2], L2);
+            double d[3];
+            cg_pair_branch(xi, xj, Lg, lef, leg, les, d);
+            const double r0 = d[0], r1 = d[1], r2 = d[2];
             const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
             if (fabs(rz) < ctol || (perz && rz != xi[dz] - xj[dz])) {
                 direct[nd++] = k;
@@ -2604,6 +2596,8 @@ cdef extern from * nogil:
     void cg_erf_init_now()
     int cg_set_sorted(int on)
     int cg_sorted_on()
+    void cg_pair_branch(const double* xi, const double* xj, const double* L, int lef, int leg,
+                        double les, double* r)
     int cg_pair_sums(int P, const int* pi, const int* pj, const unsigned char* pact,
                      const double* pf, const double* x, double L0, double L1, double L2, int dz,
                      double ctol, double* acc, int* direct, int perz, int lef, int leg, double les)
@@ -2956,7 +2950,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             pf = vw.pforce + 3 * k
             xi = x + 3 * vw.pi[k]
             xj = x + 3 * vw.pj[k]
-            pair_branch(xi, xj, s.Lper, vw.le_f, vw.le_g, vw.le_s, rb)
+            cg_pair_branch(xi, xj, s.Lper, vw.le_f, vw.le_g, vw.le_s, rb)
             r0 = rb[0]
             r1 = rb[1]
             r2 = rb[2]
@@ -2984,7 +2978,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
             pf = vw.pforce + 3 * k
             xi = x + 3 * i
             xj = x + 3 * j
-            pair_branch(xi, xj, s.Lper, vw.le_f, vw.le_g, vw.le_s, rb)
+            cg_pair_branch(xi, xj, s.Lper, vw.le_f, vw.le_g, vw.le_s, rb)
             r0 = rb[0]
             r1 = rb[1]
             r2 = rb[2]

@@ -328,11 +328,11 @@ class CG:
                 raise ConfigurationError("lees_edwards must be (flow axis, gradient axis, "
                                          f"offset) with two different axes 0..2, got "
                                          f"{lees_edwards!r}")
-            self._le = (int(fa), int(ga), float(off))
+            le = (int(fa), int(ga), float(off))
         else:
-            self._le = None
+            le = None
         items = self._items(x, v, m, a, sel, contacts, walls)
-        data = self._scatter(items)
+        data = self._scatter(items, le)
         self.fields = Fields(self.grid, data, time=time,
                              meta={"function": repr(self.function), "selected": int(sel.sum())})
         return self.fields
@@ -428,7 +428,7 @@ class CG:
         return items
 
     # ---- scattering -------------------------------------------------------------------------
-    def _scatter(self, items):
+    def _scatter(self, items, le=None):
         g = self.grid
         out = {}
         for name, (kind, geo, vals, layout) in items.items():
@@ -438,7 +438,7 @@ class CG:
             elif g.cylindrical:
                 res, grad = self._scatter_cylindrical(kind, geo, vals, layout)
             else:
-                res, grad = self._scatter_cartesian(kind, geo, vals)
+                res, grad = self._scatter_cartesian(kind, geo, vals, le)
             out[name] = (res, grad)
         data = {}
         npt = g.npoints
@@ -463,15 +463,14 @@ class CG:
                 data[k + "_gradient"] = out[k][1].reshape(npt, 3, 3, 3)
         return data
 
-    def _images(self, geo, vals):
+    def _images(self, geo, vals, le=None):
         """Replicate items near a face of a resolved periodic direction, shifted by +-L. Under
-        Lees-Edwards (``self._le`` = (flow, gradient, offset)) with the flow axis resolved,
+        Lees-Edwards (``le`` = (flow, gradient, offset)) with the flow axis resolved,
         the gradient axis goes first and its images are shifted by +-offset along the flow
         (the image of an item near the bottom sits above the top, offset downstream)."""
         g = self.grid
         L = g.hi - g.lo
         c = self.function.cutoff
-        le = getattr(self, "_le", None)
         dims = [int(k) for k in g.dims]
         if le is not None and le[0] in dims and le[1] in dims:
             dims.remove(le[1])
@@ -496,9 +495,9 @@ class CG:
             vals = np.concatenate(new_vals)
         return geo, vals
 
-    def _scatter_cartesian(self, kind, geo, vals):
+    def _scatter_cartesian(self, kind, geo, vals, le=None):
         g, f = self.grid, self.function
-        geo, vals = self._images(geo, vals)
+        geo, vals = self._images(geo, vals, le)
         vals = np.ascontiguousarray(vals, dtype=float)
         out = np.zeros((g.npoints, vals.shape[1]))
         grad = np.zeros((g.npoints, vals.shape[1], 3)) if self.gradients else np.zeros((1, 1, 3))
