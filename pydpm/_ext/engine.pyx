@@ -114,6 +114,8 @@ cdef struct Ctx:
     double* qgeo
     unsigned char* qact
     double* pfl              # light records (record & CG_REC_LIGHT): force on i (3)
+    double* pbr              # the fast pair loops' branch vectors per candidate (3) for the
+                             # pair sums' pass (_psum_pass), or NULL
     double* qfl              # light wall records: force on the particle, contact point (6)
     double* psum             # record & CG_REC_PSUM: per-particle pair sums (n, pw), cg_hook.pxd
     int pw                   # their row width: 10, or 18 with the fabric sums
@@ -413,6 +415,7 @@ cdef class Engine:
     cdef public bint recorded
     # light records and compiled coarse-graining hooks called by the step loop (cg_hook.pxd)
     cdef double[:, ::1] pfl, qfl
+    cdef double[:, ::1] pbr                 # the fast pair loops' branch vectors (Ctx.pbr)
     cdef cg_hook_fn hook_fn[CG_MAX_HOOKS]
     cdef void* hook_state[CG_MAX_HOOKS]
     cdef long long hook_every[CG_MAX_HOOKS]
@@ -534,6 +537,7 @@ cdef class Engine:
         self.pact = np.zeros(0, np.uint8)
         self.qact = np.zeros(0, np.uint8)
         self.pfl = np.zeros((0, 3))
+        self.pbr = np.zeros((0, 3))
         self.qfl = np.zeros((0, 6))
         self.nhook = 0
         self.psum = np.zeros((0, 10))
@@ -2047,6 +2051,8 @@ cdef class Engine:
             self.vkick = np.zeros((self.n + self.n // 4, 3))
         if self.pfl.shape[0] < max(self.npairs, 1):
             self.pfl = np.zeros((max(self.npairs, 1) + self.npairs // 4, 3))
+        if self.pbr.shape[0] < self.pfl.shape[0]:
+            self.pbr = np.zeros((self.pfl.shape[0], 3))
         if self.qfl.shape[0] < max(self.nq, 1):
             self.qfl = np.zeros((max(self.nq, 1) + self.nq // 4, 6))
         if self.pact.shape[0] < max(self.npairs, 1) or self.qact.shape[0] < max(self.nq, 1):
@@ -2294,6 +2300,7 @@ cdef class Engine:
         c.qgeo = &self.qgeo[0, 0] if record & CG_REC_FULL else NULL
         c.qact = &self.qact[0] if record else NULL
         c.pfl = &self.pfl[0, 0] if record & CG_REC_LIGHT else NULL
+        c.pbr = NULL
         c.qfl = &self.qfl[0, 0] if record & (CG_REC_LIGHT | CG_REC_PSUM) else NULL
         c.psum = &self.psum[0, 0] if record & CG_REC_PSUM else NULL
         c.pdir = &self.pdir[0, 0] if record & CG_REC_PSUM else NULL
@@ -2359,8 +2366,12 @@ cdef class Engine:
                 self.psum_dirty = 1
                 self.psum_passes += 1
                 # the pair loops write light records; the pair sums follow in a lean pass
-                # of their own over the interacting candidates (_psum_pass)
+                # of their own over the interacting candidates (_psum_pass), which reads the
+                # fast loops' branch vectors (pass_branch_on; the generic loops leave c.pbr
+                # NULL: the pass forms them)
                 c.pfl = &self.pfl[0, 0]
+                if pass_branch_on and self.pbr.shape[0] >= P:
+                    c.pbr = &self.pbr[0, 0]
             else:
                 c.record = (c.record & ~CG_REC_PSUM) | CG_REC_LIGHT
                 c.pfl = &self.pfl[0, 0]
@@ -2412,6 +2423,8 @@ cdef class Engine:
             early = self.far_fraction >= 0.3
             nfar = 0
             fast = self.fast_path and fast_ok(&c)
+            if not fast:
+                c.pbr = NULL
             if fast:
                 self.fast_passes += 1
                 nfar = pairs_fast(&c, f, t, 0, P)
@@ -2613,7 +2626,7 @@ cdef class Engine:
         # gather (f NULL)
         cdef int* alist = &self.alist[0]
         cdef long na = pydpm_list_active(self.npairs, c.pact, alist)
-        c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper, c.L[0],
+        c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.pbr, c.x, c.img, c.anyper, c.L[0],
                                 c.L[1], c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum,
                                 c.pdir, c.nd, 1 if self.per[c.psum_dz] else 0,
                                 c.psum + c.pw * self.n, c.le_f if c.le_on else -1, c.le_g,
@@ -2652,7 +2665,8 @@ cdef class Engine:
             # candidate arrays the chunk's pass reads
             na[ch] = pydpm_list_active(hi - lo, c.pact + lo, alist + lo)
             nd[ch] = pydpm_psum_light_split(
-                na[ch], alist + lo, c.pi + lo, c.pj + lo, c.pfl + 3 * lo, c.x,
+                na[ch], alist + lo, c.pi + lo, c.pj + lo, c.pfl + 3 * lo,
+                c.pbr + 3 * lo if c.pbr != NULL else NULL, c.x,
                 c.img + 3 * lo if c.img != NULL else NULL, c.anyper, c.L[0], c.L[1], c.L[2],
                 c.psum_dz, w == 18, c.psum_tol, ps, c.pdir + 11 * (c.nd if ch == 0 else lo), 0,
                 1, 0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch,
@@ -2693,6 +2707,7 @@ cdef class Engine:
             self.fast_passes += 1
             self._forces_fast_threaded(c, f, t, gx, gy, gz, nth, fready)
             return
+        c.pbr = NULL            # the generic loop does not store branch vectors
         if not self.csr_built:
             with gil:
                 self._build_csr()
@@ -3017,12 +3032,12 @@ cdef extern from *:
     """
     long pydpm_list_active(long P, const unsigned char* pact, int* alist) noexcept nogil
     int pydpm_psum_light(long na, const int* act, const int* pi, const int* pj,
-                         const double* pfl, const double* x, const signed char* img,
+                         const double* pfl, const double* pbr, const double* x, const signed char* img,
                          int anyper, double L0, double L1, double L2, int dz, int fab,
                          double tol, double* psum, double* pdir, int nd, int perz,
                          double* corr, int lef, int leg, double les) noexcept nogil
     int pydpm_psum_light_split(long na, const int* act, const int* pi, const int* pj,
-                               const double* pfl, const double* x, const signed char* img,
+                               const double* pfl, const double* pbr, const double* x, const signed char* img,
                                int anyper, double L0, double L1, double L2, int dz, int fab,
                                double tol, double* psum, double* pdir, int nd, int split,
                                long lo, long hi, double* psum2, long* fr,
@@ -3031,6 +3046,17 @@ cdef extern from *:
 
 
 cdef bint kick_view_on = True
+cdef bint pass_branch_on = True
+
+
+def set_pass_branch(bint on):
+    """The fast pair loops store each candidate's branch vector for the CG pair sums' pass
+    (the default), or the pass forms them again from the positions (``on`` False: tests,
+    benchmarks; the same numbers either way). Returns the old setting."""
+    global pass_branch_on
+    cdef bint old = pass_branch_on
+    pass_branch_on = on
+    return old
 
 
 def set_kick_view(bint on):
@@ -3194,6 +3220,8 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     # light records (fast_ok admits no full ones): active flag and force on i per candidate
     cdef bint lit = c.pfl != NULL
     cdef unsigned char* pact = c.pact
+    # the branch vectors for the pair sums' pass (Ctx.pbr), as formed here
+    cdef double* pbr = c.pbr
     # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
     # wrap-around semantics (-fwrapv), which costs a sign extension per access
     cdef Py_ssize_t k, i, j
@@ -3239,6 +3267,10 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
                 d0 = d0 + 0.0
                 d1 = d1 + 0.0
                 d2 = d2 + 0.0
+        if pbr != NULL:
+            pbr[3 * k] = d0
+            pbr[3 * k + 1] = d1
+            pbr[3 * k + 2] = d2
         if S != 1:
             si = sp[i] * S + sp[j]
             prm = par + si * NPARAM

@@ -42,57 +42,6 @@ static inline void pydpm_psum_add(double *__restrict bj, double *__restrict si, 
 #endif
 }
 
-/* The engine's pair sums (pydpm_psum_light, cg_hook.pxd CG_REC_PSUM), straight into both
-   rows bi, bj (in the order of T): with u = r / r_dz, bi -= f (x) u and bj += f (x) u on the six
-   columns T[3 a + b], b != dz. Column dz (f_a itself: -+ the pair force) is not touched; the
-   engine fills it from the pair forces after the loop. Returns 1 without touching the rows if
-   |r_dz| < tol (the caller scatters that pair directly). For dz = 2 (and 0) the two columns of
-   each a are adjacent: one SSE2 pair each; dz is a constant in each inlined copy. */
-static inline __attribute__((always_inline)) int pydpm_psum_pair6_dz(
-    double *__restrict bi, double *__restrict bj, const int dz, double tol, double f0,
-    double f1, double f2, double r0, double r1, double r2)
-{
-    const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
-    if (fabs(rz) < tol)
-        return 1;
-    const double q = 1.0 / rz;
-    if (dz == 1) {
-        const double u0 = r0 * q, u2 = r2 * q;
-        const double t[6] = {f0 * u0, f0 * u2, f1 * u0, f1 * u2, f2 * u0, f2 * u2};
-        for (int a = 0; a < 3; a++) {
-            bi[3 * a] -= t[2 * a];
-            bj[3 * a] += t[2 * a];
-            bi[3 * a + 2] -= t[2 * a + 1];
-            bj[3 * a + 2] += t[2 * a + 1];
-        }
-        return 0;
-    }
-    const int o = dz == 2 ? 0 : 1;
-    const double u0 = (dz == 2 ? r0 : r1) * q, u1 = (dz == 2 ? r1 : r2) * q;
-    double *__restrict pi = bi + o, *__restrict pj = bj + o;
-#if defined(__SSE2__)
-    const __m128d U = _mm_set_pd(u1, u0);
-    const __m128d t0 = _mm_mul_pd(_mm_set1_pd(f0), U);
-    const __m128d t1 = _mm_mul_pd(_mm_set1_pd(f1), U);
-    const __m128d t2 = _mm_mul_pd(_mm_set1_pd(f2), U);
-    _mm_storeu_pd(pi, _mm_sub_pd(_mm_loadu_pd(pi), t0));
-    _mm_storeu_pd(pi + 3, _mm_sub_pd(_mm_loadu_pd(pi + 3), t1));
-    _mm_storeu_pd(pi + 6, _mm_sub_pd(_mm_loadu_pd(pi + 6), t2));
-    _mm_storeu_pd(pj, _mm_add_pd(_mm_loadu_pd(pj), t0));
-    _mm_storeu_pd(pj + 3, _mm_add_pd(_mm_loadu_pd(pj + 3), t1));
-    _mm_storeu_pd(pj + 6, _mm_add_pd(_mm_loadu_pd(pj + 6), t2));
-#else
-    const double f[3] = {f0, f1, f2};
-    for (int a = 0; a < 3; a++) {
-        pi[3 * a] -= f[a] * u0;
-        pi[3 * a + 1] -= f[a] * u1;
-        pj[3 * a] += f[a] * u0;
-        pj[3 * a + 1] += f[a] * u1;
-    }
-#endif
-    return 0;
-}
-
 /* T = f (x) r (row-major 3x3, T[3 a + b] = f_a r_b): a contact's stress tensor */
 static inline void pydpm_outer_fr(double *__restrict T, double f0, double f1, double f2,
                                   double r0, double r1, double r2)
@@ -145,73 +94,185 @@ static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict b
    cg_hook.pxd CG_REC_PSUM), in a lean pass of their own after the pair loop. In the pair loop
    they cost about 10 % of a step more: that loop is bound by its dependency chains, and the
    extra live values and stores spill across it. For the interacting candidates k = act[a],
-   a < na (pydpm_list_active lists them from the flags, in list order): the force f = pfl[k] on i and the branch
-   r = x_i - x_j + img[k] L (the pair loop's own operations, so the same numbers) update rows
-   i and j of psum (width 10, or 18 with fabric) with pydpm_psum_pair6_dz's six products (and
-   pydpm_psum_fabric's sums); a pair with |r_dz| < tol is listed in pdir instead (11 doubles:
-   x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero; its fabric sums still in the
-   rows). perz (axis dz periodic): a pair whose image crosses the period along dz (img[dz] =
-   s != 0) goes into the rows as any other, whose per-particle form puts its far end at x_j
-   inside the period instead of at x_i - r (a whole period away); with the periodic
-   antiderivative (Phi(u + L) = Phi(u) + 1) that misses s T uniformly on the axis, so s T
-   (T = f (x) r / r_dz, its columns dz f itself; only those for a pair listed in pdir) is added
-   to corr (9 doubles), which the hook adds to every point. Returns nd plus the pairs
-   listed. */
+   a < na (pydpm_list_active lists them from the flags, in list order): the force f = pfl[k]
+   on i and the branch r = x_i - x_j + img[k] L (pbr[k] if pbr is not NULL: the fast pair
+   loop's own r, stored as it formed it; else formed here by the pair loop's own operations,
+   so the same numbers either way) update rows i and j of psum (width 10, or 18 with fabric)
+   with six products: with u = r / r_dz, row i -= f (x) u and row j += f (x) u on the six
+   columns T[3 a + b], b != dz (column dz, f_a itself: -+ the pair force, is not touched; the
+   engine fills it from the pair forces after the loop), and pydpm_psum_fabric's sums. The pairs
+   come sorted by i: i's share of the six is summed in registers while i repeats and taken
+   off its row once (pydpm_share6_take), instead of a read-modify-write of the row per pair,
+   each waiting for the last one's store. A pair with |r_dz| < tol is listed in pdir instead
+   (11 doubles: x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero; its fabric sums
+   still in the rows). perz (axis dz periodic): a pair whose image crosses the period along
+   dz (img[dz] = s != 0) goes into the rows as any other, whose per-particle form puts its
+   far end at x_j inside the period instead of at x_i - r (a whole period away); with the
+   periodic antiderivative (Phi(u + L) = Phi(u) + 1) that misses s T uniformly on the axis,
+   so s T (T = f (x) r / r_dz, its columns dz f itself; only those for a pair listed in
+   pdir) is added to corr (9 doubles), which the hook adds to every point. Returns nd plus
+   the pairs listed. */
+/* i's share of the six products, in registers: for dz = 0 or 2 the two columns of each a
+   are adjacent (one SSE2 pair each), for dz = 1 six scalars */
+typedef struct {
+#if defined(__SSE2__)
+    __m128d p0, p1, p2;
+#endif
+    double s[6];
+} pydpm_share6;
+
+static inline __attribute__((always_inline)) void pydpm_share6_zero(pydpm_share6 *h,
+                                                                   const int dz)
+{
+#if defined(__SSE2__)
+    if (dz != 1) {
+        h->p0 = _mm_setzero_pd();
+        h->p1 = h->p0;
+        h->p2 = h->p0;
+        return;
+    }
+#endif
+    for (int m = 0; m < 6; m++)
+        h->s[m] = 0.0;
+}
+
+/* share += t and row bj += t for the products t = f (x) (u0, u1) on the columns b0, b1 */
+static inline __attribute__((always_inline)) void pydpm_share6_add(
+    pydpm_share6 *h, double *__restrict bj, const int dz, double f0, double f1, double f2,
+    double u0, double u1)
+{
+    const int b0 = dz == 0 ? 1 : 0, b1 = dz == 2 ? 1 : 2;
+#if defined(__SSE2__)
+    if (dz != 1) {
+        const __m128d U = _mm_set_pd(u1, u0);
+        const __m128d t0 = _mm_mul_pd(_mm_set1_pd(f0), U);
+        const __m128d t1 = _mm_mul_pd(_mm_set1_pd(f1), U);
+        const __m128d t2 = _mm_mul_pd(_mm_set1_pd(f2), U);
+        h->p0 = _mm_add_pd(h->p0, t0);
+        h->p1 = _mm_add_pd(h->p1, t1);
+        h->p2 = _mm_add_pd(h->p2, t2);
+        double *pj = bj + b0;
+        _mm_storeu_pd(pj, _mm_add_pd(_mm_loadu_pd(pj), t0));
+        _mm_storeu_pd(pj + 3, _mm_add_pd(_mm_loadu_pd(pj + 3), t1));
+        _mm_storeu_pd(pj + 6, _mm_add_pd(_mm_loadu_pd(pj + 6), t2));
+        return;
+    }
+#endif
+    const double t[6] = {f0 * u0, f0 * u1, f1 * u0, f1 * u1, f2 * u0, f2 * u1};
+    for (int a = 0; a < 3; a++) {
+        h->s[2 * a] += t[2 * a];
+        h->s[2 * a + 1] += t[2 * a + 1];
+        bj[3 * a + b0] += t[2 * a];
+        bj[3 * a + b1] += t[2 * a + 1];
+    }
+}
+
+/* row b -= share */
+static inline __attribute__((always_inline)) void pydpm_share6_take(double *__restrict b,
+                                                                   const int dz,
+                                                                   const pydpm_share6 *h)
+{
+    const int b0 = dz == 0 ? 1 : 0, b1 = dz == 2 ? 1 : 2;
+#if defined(__SSE2__)
+    if (dz != 1) {
+        double *p = b + b0;
+        _mm_storeu_pd(p, _mm_sub_pd(_mm_loadu_pd(p), h->p0));
+        _mm_storeu_pd(p + 3, _mm_sub_pd(_mm_loadu_pd(p + 3), h->p1));
+        _mm_storeu_pd(p + 6, _mm_sub_pd(_mm_loadu_pd(p + 6), h->p2));
+        return;
+    }
+#endif
+    for (int a = 0; a < 3; a++) {
+        b[3 * a + b0] -= h->s[2 * a];
+        b[3 * a + b1] -= h->s[2 * a + 1];
+    }
+}
+
 static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     long na, const int *__restrict act, const int *__restrict pi, const int *__restrict pj,
-    const double *__restrict pfl, const double *__restrict x, const signed char *__restrict img,
-    int anyper, double L0, double L1, double L2, const int dz, const int fab, double tol,
-    double *__restrict psum, double *__restrict pdir, int nd, const int split, long lo,
-    long hi, double *__restrict psum2, long *__restrict fr, int perz, double *__restrict corr,
-    int lef, int leg, double les)
+    const double *__restrict pfl, const double *__restrict pbr, const double *__restrict x,
+    const signed char *__restrict img, int anyper, double L0, double L1, double L2,
+    const int dz, const int fab, double tol, double *__restrict psum, double *__restrict pdir,
+    int nd, const int split, long lo, long hi, double *__restrict psum2, long *fr, int perz,
+    double *__restrict corr, int lef, int leg, double les)
 {
     const int pw = fab ? 18 : 10;
     long fmin = fr[0], fmax = fr[1];
+    /* the row whose share is in h (-1: none yet) */
+    long ci = -1;
+    pydpm_share6 h;
+    pydpm_share6_zero(&h, dz);
     for (long a = 0; a < na; a++) {
         const long k = act[a], i = pi[k], j = pj[k];
-        const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pfl + 3 * k;
-        double r0 = xi[0] - xj[0], r1 = xi[1] - xj[1], r2 = xi[2] - xj[2];
-        int cross = 0;
-        if (anyper) {
-            const signed char *g = img + 3 * k;
-            if (g[0] | g[1] | g[2]) {
-                r0 += g[0] * L0;
-                r1 += g[1] * L1;
-                r2 += g[2] * L2;
-                if (lef >= 0 && g[leg]) {
-                    /* Lees-Edwards: the image across the sheared face is shifted along the
-                       flow (lef != dz: the engine reads light records for a flow axis) */
-                    const double sh = g[leg] * les;
-                    if (lef == 0)
-                        r0 += sh;
-                    else if (lef == 1)
-                        r1 += sh;
-                    else
-                        r2 += sh;
+        if (i != ci) {
+            if (ci >= 0) {
+                const int fo = split && (ci < lo || ci >= hi);
+                if (fo) {
+                    fmin = ci < fmin ? ci : fmin;
+                    fmax = ci > fmax ? ci : fmax;
                 }
-                cross = perz ? g[dz] : 0;
-            } else {
-                r0 = r0 + 0.0;
-                r1 = r1 + 0.0;
-                r2 = r2 + 0.0;
+                pydpm_share6_take((fo ? psum2 : psum) + pw * ci, dz, &h);
+            }
+            ci = i;
+            pydpm_share6_zero(&h, dz);
+        }
+        const double *xi = x + 3 * i, *f = pfl + 3 * k;
+        double r0, r1, r2;
+        int cross = 0;
+        if (pbr != NULL) {
+            r0 = pbr[3 * k];
+            r1 = pbr[3 * k + 1];
+            r2 = pbr[3 * k + 2];
+            if (perz)
+                cross = img[3 * k + dz];
+        } else {
+            const double *xj = x + 3 * j;
+            r0 = xi[0] - xj[0];
+            r1 = xi[1] - xj[1];
+            r2 = xi[2] - xj[2];
+            if (anyper) {
+                const signed char *g = img + 3 * k;
+                if (g[0] | g[1] | g[2]) {
+                    r0 += g[0] * L0;
+                    r1 += g[1] * L1;
+                    r2 += g[2] * L2;
+                    if (lef >= 0 && g[leg]) {
+                        /* Lees-Edwards: the image across the sheared face is shifted along
+                           the flow (lef != dz: the engine reads light records for a flow
+                           axis) */
+                        const double sh = g[leg] * les;
+                        if (lef == 0)
+                            r0 += sh;
+                        else if (lef == 1)
+                            r1 += sh;
+                        else
+                            r2 += sh;
+                    }
+                    cross = perz ? g[dz] : 0;
+                } else {
+                    r0 = r0 + 0.0;
+                    r1 = r1 + 0.0;
+                    r2 = r2 + 0.0;
+                }
             }
         }
-        double *bi = psum + pw * i, *bj = psum + pw * j;
-        if (split) {
+        double *bj = psum + pw * j;
+        if (split && (j < lo || j >= hi)) {
             /* rows outside this chunk's [lo, hi) into psum2 (no other chunk writes there),
                their range kept for the merge */
-            const int fi = i < lo || i >= hi, fj = j < lo || j >= hi;
-            bi = (fi ? psum2 : psum) + pw * i;
-            bj = (fj ? psum2 : psum) + pw * j;
-            const long ni = fi ? i : fmin, xi_ = fi ? i : fmax;
-            const long nj = fj ? j : fmin, xj_ = fj ? j : fmax;
-            fmin = ni < fmin ? ni : fmin;
-            fmin = nj < fmin ? nj : fmin;
-            fmax = xi_ > fmax ? xi_ : fmax;
-            fmax = xj_ > fmax ? xj_ : fmax;
+            bj = psum2 + pw * j;
+            fmin = j < fmin ? j : fmin;
+            fmax = j > fmax ? j : fmax;
         }
-        if (fab)
+        if (fab) {
+            double *bi = psum + pw * i;
+            if (split && (i < lo || i >= hi)) {
+                bi = psum2 + pw * i;
+                fmin = i < fmin ? i : fmin;
+                fmax = i > fmax ? i : fmax;
+            }
             pydpm_psum_fabric(bi, bj, r0, r1, r2);
+        }
         if (__builtin_expect(cross != 0, 0)) {
             const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2), sg = (double)cross;
             const double rr[3] = {r0, r1, r2};
@@ -223,15 +284,28 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
                         corr[3 * m + b] += f[m] * rr[b] * q;
             }
         }
-        if (__builtin_expect(pydpm_psum_pair6_dz(bi, bj, dz, tol, f[0], f[1], f[2], r0, r1, r2),
-                             0)) {
+        const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
+        if (__builtin_expect(fabs(rz) < tol, 0)) {
             double *b = pdir + 11 * nd++;
             b[0] = xi[dz];
-            b[1] = b[0] - (dz == 0 ? r0 : (dz == 1 ? r1 : r2));
+            b[1] = b[0] - rz;
             pydpm_outer_fr(b + 2, f[0], f[1], f[2], r0, r1, r2);
             for (int m = 0; m < 3; m++)
                 b[2 + 3 * m + dz] = 0.0;
+            continue;
         }
+        /* the six products f (x) u, u = r / r_dz on the columns b0, b1 */
+        const double q = 1.0 / rz;
+        const double u0 = (dz == 0 ? r1 : r0) * q, u1 = (dz == 2 ? r1 : r2) * q;
+        pydpm_share6_add(&h, bj, dz, f[0], f[1], f[2], u0, u1);
+    }
+    if (ci >= 0) {
+        const int fo = split && (ci < lo || ci >= hi);
+        if (fo) {
+            fmin = ci < fmin ? ci : fmin;
+            fmax = ci > fmax ? ci : fmax;
+        }
+        pydpm_share6_take((fo ? psum2 : psum) + pw * ci, dz, &h);
     }
     fr[0] = fmin;
     fr[1] = fmax;
@@ -256,7 +330,7 @@ static inline long pydpm_list_active(long P, const unsigned char *__restrict pac
    if none); without split the serial pass (pydpm_psum_light). The axis, the fabric flag and
    split are constants in each copy of pydpm_psum_light_dz. */
 static int pydpm_psum_light_split(long na, const int *act, const int *pi, const int *pj,
-                                  const double *pfl, const double *x, const signed char *img,
+                                  const double *pfl, const double *pbr, const double *x, const signed char *img,
                                   int anyper, double L0, double L1, double L2, int dz, int fab,
                                   double tol, double *psum, double *pdir, int nd, int split,
                                   long lo, long hi, double *psum2, long *fr, int perz,
@@ -264,7 +338,7 @@ static int pydpm_psum_light_split(long na, const int *act, const int *pi, const 
 {
     fr[0] = 0x7fffffffL;
     fr[1] = -1;
-#define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0,  \
+#define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, pbr, x, img, anyper, L0,  \
                                                   L1, L2, DZ, FAB, tol, psum, pdir, nd, S, lo, \
                                                   hi, psum2, fr, perz, corr, lef, leg, \
                                                   les)
@@ -279,13 +353,13 @@ static int pydpm_psum_light_split(long na, const int *act, const int *pi, const 
 
 /* The serial pass: pydpm_psum_light_split without the split */
 static int pydpm_psum_light(long na, const int *act, const int *pi, const int *pj,
-                            const double *pfl, const double *x, const signed char *img,
+                            const double *pfl, const double *pbr, const double *x, const signed char *img,
                             int anyper, double L0, double L1, double L2, int dz, int fab,
                             double tol, double *psum, double *pdir, int nd, int perz,
                             double *corr, int lef, int leg, double les)
 {
     long fr[2];
-    return pydpm_psum_light_split(na, act, pi, pj, pfl, x, img, anyper, L0, L1, L2, dz, fab,
+    return pydpm_psum_light_split(na, act, pi, pj, pfl, pbr, x, img, anyper, L0, L1, L2, dz, fab,
                                   tol, psum, pdir, nd, 0, 0, 0, psum, fr, perz, corr, lef, leg,
                                   les);
 }
