@@ -503,30 +503,33 @@ def test_kicked_velocities_for_the_hooks_give_the_separate_kicks_numbers(threads
 
 @pytest.mark.parametrize("threads", [None, 2])
 @pytest.mark.parametrize("fields", ["stress", "all"])
-def test_stored_branch_vectors_give_the_pass_the_same_numbers(threads, fields):
-    # the fast pair loop stores each candidate's branch vector (its image shift included) for
-    # the pair sums' pass; the pass forming them again from the positions instead
-    # (set_pass_branch(False)) gives the same averages bit for bit, serial and on two threads
+@pytest.mark.parametrize("axis", ["Z", "X"])
+def test_compact_records_give_the_pass_the_same_numbers(threads, fields, axis):
+    # the fast pair loop writes a compact record per interacting candidate (the pair, its
+    # force, its branch vector with the image shift, the image index along a periodic
+    # resolved axis) for the pair sums' pass; with light records instead, which the pass
+    # lists and forms the branch vectors from (set_pass_records(False)), the averages are
+    # bit for bit the same, serial and on two threads, along z and along the periodic x
     from pydpm._ext import engine as _e
     out = {}
     kw = {"fields": FIELDS} if fields == "stress" else {}
     for on in (True, False):
-        old = _e.set_pass_branch(on)
+        old = _e.set_pass_records(on)
         try:
             sim = falling()
             if threads:
                 sim.engine.set_threads(threads)
             assert sim.periodic[0] and sim.periodic[1]
-            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+            grid = cg.Grid(axis, domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
             w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", **kw)
             sim.writers[:] = [w]
             p0, f0 = sim.engine.psum_passes, sim.engine.fast_passes
             sim.run(steps=8, progress=False)
             assert sim.engine.psum_passes - p0 == w.count == 9
-            assert sim.engine.fast_passes - f0 >= 8          # the fast loop stored them
+            assert sim.engine.fast_passes - f0 >= 8          # the fast loop wrote them
             out[on] = w.average
         finally:
-            _e.set_pass_branch(old)
+            _e.set_pass_records(old)
     for name in out[True].data:
         assert np.array_equal(out[True].data[name], out[False].data[name]), name
     assert np.abs(out[True].contact_stress).max() > 0

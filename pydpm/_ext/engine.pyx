@@ -17,6 +17,14 @@ from cython.parallel cimport prange
 from libc.math cimport sqrt, sin, cos, fabs, isfinite, M_PI, INFINITY
 from libc.string cimport memset, memcpy, memmove
 from libc.stdlib cimport malloc, realloc, free
+from libc.stdint cimport uintptr_t
+
+cdef extern from "pairsum.h":
+    # a compact record of an interacting candidate for the CG pair sums' pass (pairs_fast)
+    ctypedef struct pydpm_crec:
+        double f[3]
+        double r[3]
+        int i, j, cross, pad
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
                               TANG_MINDLIN, TANG_NONE, TANG_SLIDING, P_KN, P_GN, P_KT, P_GT,
@@ -114,8 +122,11 @@ cdef struct Ctx:
     double* qgeo
     unsigned char* qact
     double* pfl              # light records (record & CG_REC_LIGHT): force on i (3)
-    double* pbr              # the fast pair loops' branch vectors per candidate (3) for the
-                             # pair sums' pass (_psum_pass), or NULL
+    pydpm_crec* pcr          # the fast pair loop's compact records for the pair sums' pass
+                             # (pairsum.h; _psum_pass), or NULL (light records)
+    Py_ssize_t pcn           # the records one pairs_fast call wrote, from pcr + k0
+    int pcz                  # the axis whose image index they keep (the resolved axis, if
+                             # periodic), or -1
     double* qfl              # light wall records: force on the particle, contact point (6)
     double* psum             # record & CG_REC_PSUM: per-particle pair sums (n, pw), cg_hook.pxd
     int pw                   # their row width: 10, or 18 with the fabric sums
@@ -415,7 +426,12 @@ cdef class Engine:
     cdef public bint recorded
     # light records and compiled coarse-graining hooks called by the step loop (cg_hook.pxd)
     cdef double[:, ::1] pfl, qfl
-    cdef double[:, ::1] pbr                 # the fast pair loops' branch vectors (Ctx.pbr)
+    # the fast pair loop's compact records (Ctx.pcr, 64-byte aligned in pcrbuf) and the
+    # segments of them the pass reads in order (one per pairs_fast call)
+    cdef double[::1] pcrbuf
+    cdef Py_ssize_t pcs0[FAST_CHUNKS]
+    cdef Py_ssize_t pcsn[FAST_CHUNKS]
+    cdef int npcs
     cdef cg_hook_fn hook_fn[CG_MAX_HOOKS]
     cdef void* hook_state[CG_MAX_HOOKS]
     cdef long long hook_every[CG_MAX_HOOKS]
@@ -537,7 +553,8 @@ cdef class Engine:
         self.pact = np.zeros(0, np.uint8)
         self.qact = np.zeros(0, np.uint8)
         self.pfl = np.zeros((0, 3))
-        self.pbr = np.zeros((0, 3))
+        self.pcrbuf = np.zeros(8)
+        self.npcs = 0
         self.qfl = np.zeros((0, 6))
         self.nhook = 0
         self.psum = np.zeros((0, 10))
@@ -2051,8 +2068,8 @@ cdef class Engine:
             self.vkick = np.zeros((self.n + self.n // 4, 3))
         if self.pfl.shape[0] < max(self.npairs, 1):
             self.pfl = np.zeros((max(self.npairs, 1) + self.npairs // 4, 3))
-        if self.pbr.shape[0] < self.pfl.shape[0]:
-            self.pbr = np.zeros((self.pfl.shape[0], 3))
+        if self.pcrbuf.shape[0] < 8 * (self.pfl.shape[0] + 1):
+            self.pcrbuf = np.zeros(8 * (self.pfl.shape[0] + 1))
         if self.qfl.shape[0] < max(self.nq, 1):
             self.qfl = np.zeros((max(self.nq, 1) + self.nq // 4, 6))
         if self.pact.shape[0] < max(self.npairs, 1) or self.qact.shape[0] < max(self.nq, 1):
@@ -2300,7 +2317,9 @@ cdef class Engine:
         c.qgeo = &self.qgeo[0, 0] if record & CG_REC_FULL else NULL
         c.qact = &self.qact[0] if record else NULL
         c.pfl = &self.pfl[0, 0] if record & CG_REC_LIGHT else NULL
-        c.pbr = NULL
+        c.pcr = NULL
+        c.pcn = 0
+        c.pcz = -1
         c.qfl = &self.qfl[0, 0] if record & (CG_REC_LIGHT | CG_REC_PSUM) else NULL
         c.psum = &self.psum[0, 0] if record & CG_REC_PSUM else NULL
         c.pdir = &self.pdir[0, 0] if record & CG_REC_PSUM else NULL
@@ -2365,13 +2384,16 @@ cdef class Engine:
                 self.psum_ok = 1
                 self.psum_dirty = 1
                 self.psum_passes += 1
-                # the pair loops write light records; the pair sums follow in a lean pass
-                # of their own over the interacting candidates (_psum_pass), which reads the
-                # fast loops' branch vectors (pass_branch_on; the generic loops leave c.pbr
-                # NULL: the pass forms them)
+                # the pair loops write light records, the fast one compact records
+                # instead (pass_records_on; not if another hook reads light records; the
+                # generic loops set c.pcr NULL); the pair sums follow in a lean pass of
+                # their own over the interacting candidates (_psum_pass)
                 c.pfl = &self.pfl[0, 0]
-                if pass_branch_on and self.pbr.shape[0] >= P:
-                    c.pbr = &self.pbr[0, 0]
+                if pass_records_on and not (c.record & CG_REC_LIGHT) and \
+                        self.pcrbuf.shape[0] >= 8 * (P + 1):
+                    c.pcr = <pydpm_crec*>((<uintptr_t>&self.pcrbuf[0] + 63) &
+                                          ~(<uintptr_t>63))
+                    c.pcz = c.psum_dz if self.per[c.psum_dz] else -1
             else:
                 c.record = (c.record & ~CG_REC_PSUM) | CG_REC_LIGHT
                 c.pfl = &self.pfl[0, 0]
@@ -2424,10 +2446,13 @@ cdef class Engine:
             nfar = 0
             fast = self.fast_path and fast_ok(&c)
             if not fast:
-                c.pbr = NULL
+                c.pcr = NULL
             if fast:
                 self.fast_passes += 1
                 nfar = pairs_fast(&c, f, t, 0, P)
+                self.npcs = 1
+                self.pcs0[0] = 0
+                self.pcsn[0] = c.pcn
             elif early:
                 for k in range(P):
                     i = cpi[k]
@@ -2574,6 +2599,11 @@ cdef class Engine:
                 c.err_value = cc[ch].err_value
         self.far_fraction = nfar / <double> P if P > 0 else 0.0
         if c.psum != NULL:
+            # the chunks' compact records, each from its first candidate
+            self.npcs = FAST_CHUNKS
+            for ch in range(FAST_CHUNKS):
+                self.pcs0[ch] = (P * ch) // FAST_CHUNKS
+                self.pcsn[ch] = cc[ch].pcn
             # in two fixed halves (the same numbers for every thread count)
             self._psum_pass_split(c, f, nth)
         if Q > 0:
@@ -2625,12 +2655,20 @@ cdef class Engine:
         # forces) the pair forces' columns; the threaded generic loop fills those in its
         # gather (f NULL)
         cdef int* alist = &self.alist[0]
-        cdef long na = pydpm_list_active(self.npairs, c.pact, alist)
-        c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.pbr, c.x, c.img, c.anyper, c.L[0],
-                                c.L[1], c.L[2], c.psum_dz, c.pw == 18, c.psum_tol, c.psum,
-                                c.pdir, c.nd, 1 if self.per[c.psum_dz] else 0,
-                                c.psum + c.pw * self.n, c.le_f if c.le_on else -1, c.le_g,
-                                c.le_s)
+        cdef long na
+        cdef long fr[2]
+        if c.pcr != NULL:
+            # the fast loop's compact records, in its segments
+            c.nd = pydpm_psum_crec(self.npcs, self.pcs0, self.pcsn, c.pcr, c.x, c.psum_dz,
+                                   c.pw == 18, c.psum_tol, c.psum, c.pdir, c.nd, 0, 0, 0,
+                                   c.psum, fr, c.psum + c.pw * self.n)
+        else:
+            na = pydpm_list_active(self.npairs, c.pact, alist)
+            c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper,
+                                    c.L[0], c.L[1], c.L[2], c.psum_dz, c.pw == 18,
+                                    c.psum_tol, c.psum, c.pdir, c.nd,
+                                    1 if self.per[c.psum_dz] else 0, c.psum + c.pw * self.n,
+                                    c.le_f if c.le_on else -1, c.le_g, c.le_s)
         if f != NULL:
             psum_force_column(c, self.n, f)
 
@@ -2654,23 +2692,36 @@ cdef class Engine:
         if P < 2 or self.psum2.shape[0] < self.n or self.psum2.shape[1] != w:
             self._psum_pass(c, f)
             return
+        if c.pcr != NULL and self.npcs != FAST_CHUNKS:
+            self._psum_pass(c, f)
+            return
         ps2 = &self.psum2[0, 0]
-        K = P // 2
+        # P // 2: the first candidate of the fast threaded loop's chunk FAST_CHUNKS / 2
+        K = (P * (FAST_CHUNKS // 2)) // FAST_CHUNKS
         hsplit = c.pi[K]
         for ch in prange(2, nogil=True, num_threads=2 if nth >= 2 else 1, schedule="static",
                          chunksize=1):
             lo = 0 if ch == 0 else K
             hi = K if ch == 0 else P
-            # the listed indices are relative to the chunk's first candidate, and so are the
-            # candidate arrays the chunk's pass reads
-            na[ch] = pydpm_list_active(hi - lo, c.pact + lo, alist + lo)
-            nd[ch] = pydpm_psum_light_split(
-                na[ch], alist + lo, c.pi + lo, c.pj + lo, c.pfl + 3 * lo,
-                c.pbr + 3 * lo if c.pbr != NULL else NULL, c.x,
-                c.img + 3 * lo if c.img != NULL else NULL, c.anyper, c.L[0], c.L[1], c.L[2],
-                c.psum_dz, w == 18, c.psum_tol, ps, c.pdir + 11 * (c.nd if ch == 0 else lo), 0,
-                1, 0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch,
-                perz, ps + w * (self.n + ch), c.le_f if c.le_on else -1, c.le_g, c.le_s)
+            if c.pcr != NULL:
+                # the compact records of the fast loop's chunks in this half
+                nd[ch] = pydpm_psum_crec(
+                    FAST_CHUNKS // 2, self.pcs0 + ch * (FAST_CHUNKS // 2),
+                    self.pcsn + ch * (FAST_CHUNKS // 2), c.pcr, c.x, c.psum_dz, w == 18,
+                    c.psum_tol, ps, c.pdir + 11 * (c.nd if ch == 0 else lo), 0, 1,
+                    0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch,
+                    ps + w * (self.n + ch))
+            else:
+                # the listed indices are relative to the chunk's first candidate, and so are
+                # the candidate arrays the chunk's pass reads
+                na[ch] = pydpm_list_active(hi - lo, c.pact + lo, alist + lo)
+                nd[ch] = pydpm_psum_light_split(
+                    na[ch], alist + lo, c.pi + lo, c.pj + lo, c.pfl + 3 * lo, c.x,
+                    c.img + 3 * lo if c.img != NULL else NULL, c.anyper, c.L[0], c.L[1],
+                    c.L[2], c.psum_dz, w == 18, c.psum_tol, ps,
+                    c.pdir + 11 * (c.nd if ch == 0 else lo), 0, 1, 0 if ch == 0 else hsplit,
+                    hsplit if ch == 0 else self.n, ps2, fr + 2 * ch, perz,
+                    ps + w * (self.n + ch), c.le_f if c.le_on else -1, c.le_g, c.le_s)
         for ch in range(2):
             for r0 in range(fr[2 * ch], fr[2 * ch + 1] + 1):
                 for m in range(w):
@@ -2707,7 +2758,7 @@ cdef class Engine:
             self.fast_passes += 1
             self._forces_fast_threaded(c, f, t, gx, gy, gz, nth, fready)
             return
-        c.pbr = NULL            # the generic loop does not store branch vectors
+        c.pcr = NULL            # the generic loop writes light records
         if not self.csr_built:
             with gil:
                 self._build_csr()
@@ -3031,13 +3082,17 @@ cdef extern from *:
     #include "pairsum.h"
     """
     long pydpm_list_active(long P, const unsigned char* pact, int* alist) noexcept nogil
+    int pydpm_psum_crec(int nseg, const Py_ssize_t* s0, const Py_ssize_t* sn,
+                        const pydpm_crec* rec, const double* x, int dz, int fab, double tol,
+                        double* psum, double* pdir, int nd, int split, long lo, long hi,
+                        double* psum2, long* fr, double* corr) noexcept nogil
     int pydpm_psum_light(long na, const int* act, const int* pi, const int* pj,
-                         const double* pfl, const double* pbr, const double* x, const signed char* img,
+                         const double* pfl, const double* x, const signed char* img,
                          int anyper, double L0, double L1, double L2, int dz, int fab,
                          double tol, double* psum, double* pdir, int nd, int perz,
                          double* corr, int lef, int leg, double les) noexcept nogil
     int pydpm_psum_light_split(long na, const int* act, const int* pi, const int* pj,
-                               const double* pfl, const double* pbr, const double* x, const signed char* img,
+                               const double* pfl, const double* x, const signed char* img,
                                int anyper, double L0, double L1, double L2, int dz, int fab,
                                double tol, double* psum, double* pdir, int nd, int split,
                                long lo, long hi, double* psum2, long* fr,
@@ -3046,16 +3101,17 @@ cdef extern from *:
 
 
 cdef bint kick_view_on = True
-cdef bint pass_branch_on = True
+cdef bint pass_records_on = True
 
 
-def set_pass_branch(bint on):
-    """The fast pair loops store each candidate's branch vector for the CG pair sums' pass
-    (the default), or the pass forms them again from the positions (``on`` False: tests,
-    benchmarks; the same numbers either way). Returns the old setting."""
-    global pass_branch_on
-    cdef bint old = pass_branch_on
-    pass_branch_on = on
+def set_pass_records(bint on):
+    """The fast pair loop writes a compact record per interacting candidate (the pair, its
+    force and branch vector) for the CG pair sums' pass (the default), or light records,
+    which the pass lists and forms the branch vectors from the positions again (``on``
+    False: tests, benchmarks; the same numbers either way). Returns the old setting."""
+    global pass_records_on
+    cdef bint old = pass_records_on
+    pass_records_on = on
     return old
 
 
@@ -3082,6 +3138,19 @@ cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexce
         b[3] = b[3] - f[3 * k + 1]
         b[6] = b[6] - f[3 * k + 2]
         b += pw
+
+
+cdef inline void crec_put(pydpm_crec* e, Py_ssize_t i, Py_ssize_t j, double q0, double q1,
+                          double q2, const signed char* img, Py_ssize_t k,
+                          int pcz) noexcept nogil:
+    # the compact record of an interacting candidate k (its r written already): force q on
+    # i, the pair, the image index along a periodic resolved axis
+    e.f[0] = q0
+    e.f[1] = q1
+    e.f[2] = q2
+    e.i = <int>i
+    e.j = <int>j
+    e.cross = img[3 * k + pcz] if pcz >= 0 else 0
 
 
 cdef inline void fast_records(Ctx* c, Py_ssize_t k, double q0, double q1,
@@ -3220,8 +3289,12 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
     # light records (fast_ok admits no full ones): active flag and force on i per candidate
     cdef bint lit = c.pfl != NULL
     cdef unsigned char* pact = c.pact
-    # the branch vectors for the pair sums' pass (Ctx.pbr), as formed here
-    cdef double* pbr = c.pbr
+    # compact records for the pair sums' pass (Ctx.pcr) instead, from pcr + k0: r as formed
+    # here goes into record nc before the candidate is known to interact (the next one
+    # overwrites it if not), the rest follows with its force
+    cdef pydpm_crec* crec = c.pcr + k0 if c.pcr != NULL else NULL
+    cdef Py_ssize_t nc = 0
+    cdef int pcz = c.pcz
     # 64-bit indices and per-particle base pointers: int index arithmetic is compiled with
     # wrap-around semantics (-fwrapv), which costs a sign extension per access
     cdef Py_ssize_t k, i, j
@@ -3267,10 +3340,10 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
                 d0 = d0 + 0.0
                 d1 = d1 + 0.0
                 d2 = d2 + 0.0
-        if pbr != NULL:
-            pbr[3 * k] = d0
-            pbr[3 * k + 1] = d1
-            pbr[3 * k + 2] = d2
+        if crec != NULL:
+            crec[nc].r[0] = d0
+            crec[nc].r[1] = d1
+            crec[nc].r[2] = d2
         if S != 1:
             si = sp[i] * S + sp[j]
             prm = par + si * NPARAM
@@ -3300,14 +3373,17 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
                 for a in range(hs):
                     hist[a] = 0.0
             if fn == 0.0:
-                if lit:
+                if lit and crec == NULL:
                     pact[k] = 0
                 nfar += 1
                 continue
             for a in range(3):
                 fi[a] += fn * nrm[a]
                 fj[a] -= fn * nrm[a]
-            if lit:
+            if crec != NULL:
+                crec_put(crec + nc, i, j, fn * nrm[0], fn * nrm[1], fn * nrm[2], img, k, pcz)
+                nc += 1
+            elif lit:
                 fast_records(c, k, fn * nrm[0], fn * nrm[1], fn * nrm[2])
             continue
         dist = sqrt(dist2)
@@ -3389,7 +3465,10 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[0] -= q0
             fj[1] -= q1
             fj[2] -= q2
-            if lit:
+            if crec != NULL:
+                crec_put(crec + nc, i, j, q0, q1, q2, img, k, pcz)
+                nc += 1
+            elif lit:
                 fast_records(c, k, q0, q1, q2)
             continue
         if pred:
@@ -3455,8 +3534,12 @@ cdef inline int pairs_fast(Ctx* c, double* f, double* t, Py_ssize_t k0,
             fj[0] -= q0
             fj[1] -= q1
             fj[2] -= q2
-        if lit:
+        if crec != NULL:
+            crec_put(crec + nc, i, j, q0, q1, q2, img, k, pcz)
+            nc += 1
+        elif lit:
             fast_records(c, k, q0, q1, q2)
+    c.pcn = nc
     return nfar
 
 

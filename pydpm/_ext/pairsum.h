@@ -90,28 +90,41 @@ static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict b
 #endif
 }
 
-/* The engine's pair sums from its light records (engine.pyx Engine._forces; the rows of
-   cg_hook.pxd CG_REC_PSUM), in a lean pass of their own after the pair loop. In the pair loop
-   they cost about 10 % of a step more: that loop is bound by its dependency chains, and the
-   extra live values and stores spill across it. For the interacting candidates k = act[a],
-   a < na (pydpm_list_active lists them from the flags, in list order): the force f = pfl[k]
-   on i and the branch r = x_i - x_j + img[k] L (pbr[k] if pbr is not NULL: the fast pair
-   loop's own r, stored as it formed it; else formed here by the pair loop's own operations,
-   so the same numbers either way) update rows i and j of psum (width 10, or 18 with fabric)
-   with six products: with u = r / r_dz, row i -= f (x) u and row j += f (x) u on the six
-   columns T[3 a + b], b != dz (column dz, f_a itself: -+ the pair force, is not touched; the
-   engine fills it from the pair forces after the loop), and pydpm_psum_fabric's sums. The pairs
-   come sorted by i: i's share of the six is summed in registers while i repeats and taken
-   off its row once (pydpm_share6_take), instead of a read-modify-write of the row per pair,
-   each waiting for the last one's store. A pair with |r_dz| < tol is listed in pdir instead
-   (11 doubles: x_i[dz], x_i[dz] - r_dz, f (x) r with the columns dz zero; its fabric sums
-   still in the rows). perz (axis dz periodic): a pair whose image crosses the period along
-   dz (img[dz] = s != 0) goes into the rows as any other, whose per-particle form puts its
-   far end at x_j inside the period instead of at x_i - r (a whole period away); with the
-   periodic antiderivative (Phi(u + L) = Phi(u) + 1) that misses s T uniformly on the axis,
-   so s T (T = f (x) r / r_dz, its columns dz f itself; only those for a pair listed in
-   pdir) is added to corr (9 doubles), which the hook adds to every point. Returns nd plus
-   the pairs listed. */
+/* The engine's pair sums (engine.pyx Engine._forces; the rows of cg_hook.pxd CG_REC_PSUM),
+   in a lean pass of their own after the pair loop. In the pair loop they cost about 10 % of a
+   step more: that loop is bound by its dependency chains, and the extra live values and
+   stores spill across it. The pass reads either the light records (pydpm_psum_light: the
+   interacting candidates k = act[a], a < na, listed from the flags by pydpm_list_active, in
+   list order; the force f = pfl[k] on i; the branch r = x_i - x_j + img[k] L formed here by
+   the pair loop's own operations) or the fast pair loop's compact records (pydpm_psum_crec:
+   one pydpm_crec per interacting candidate, written in list order, with the pair, f and the
+   loop's own r: the same numbers, read in one stream). Each pair updates rows i and j of
+   psum (width 10, or 18 with fabric) with six products: with u = r / r_dz, row i -= f (x) u
+   and row j += f (x) u on the six columns T[3 a + b], b != dz (column dz, f_a itself: -+ the
+   pair force, is not touched; the engine fills it from the pair forces after the loop), and
+   pydpm_psum_fabric's sums. The pairs come sorted by i: i's share of the six is summed in
+   registers while i repeats and taken off its row once (pydpm_share6_take), instead of a
+   read-modify-write of the row per pair, each waiting for the last one's store. A pair with
+   |r_dz| < tol is listed in pdir instead (11 doubles: x_i[dz], x_i[dz] - r_dz, f (x) r with
+   the columns dz zero; its fabric sums still in the rows). perz (axis dz periodic): a pair
+   whose image crosses the period along dz (img[dz] = s != 0) goes into the rows as any
+   other, whose per-particle form puts its far end at x_j inside the period instead of at
+   x_i - r (a whole period away); with the periodic antiderivative (Phi(u + L) = Phi(u) + 1)
+   that misses s T uniformly on the axis, so s T (T = f (x) r / r_dz, its columns dz f
+   itself; only those for a pair listed in pdir) is added to corr (9 doubles), which the hook
+   adds to every point. split (a threaded engine's chunk): the rows outside [lo, hi) go into
+   psum2 instead (no other chunk writes there), their least and largest index into fr.
+   Both return nd plus the pairs listed. */
+
+/* A compact record of an interacting candidate (64 bytes): the force on i, the branch vector
+   r = x_i - x_j (+ the image shift) as the pair loop formed it, the pair, and the image
+   index along the resolved axis (0 unless that axis is periodic) */
+typedef struct {
+    double f[3];
+    double r[3];
+    int i, j, cross, pad;
+} pydpm_crec;
+
 /* i's share of the six products, in registers: for dz = 0 or 2 the two columns of each a
    are adjacent (one SSE2 pair each), for dz = 1 six scalars */
 typedef struct {
@@ -188,128 +201,164 @@ static inline __attribute__((always_inline)) void pydpm_share6_take(double *__re
     }
 }
 
+/* the state of a pass: i's share, the row it belongs to, the rows outside the chunk */
+typedef struct {
+    pydpm_share6 h;
+    long ci;
+    long fmin, fmax;
+    int nd;
+} pydpm_pass;
+
+/* take the share off its row (into psum2 outside [lo, hi)) */
+static inline __attribute__((always_inline)) void pydpm_pass_take(
+    pydpm_pass *s, const int dz, const int pw, const int split, long lo, long hi,
+    double *__restrict psum, double *__restrict psum2)
+{
+    const long ci = s->ci;
+    if (ci < 0)
+        return;
+    const int fo = split && (ci < lo || ci >= hi);
+    if (fo) {
+        s->fmin = ci < s->fmin ? ci : s->fmin;
+        s->fmax = ci > s->fmax ? ci : s->fmax;
+    }
+    pydpm_share6_take((fo ? psum2 : psum) + pw * ci, dz, &s->h);
+}
+
+/* one pair: force f on i, branch r, image index cross along dz (perz), x_i[dz] */
+static inline __attribute__((always_inline)) void pydpm_pass_pair(
+    pydpm_pass *s, const long i, const long j, const double f0, const double f1,
+    const double f2, const double r0, const double r1, const double r2, const int cross,
+    const double xiz, const int dz, const int fab, const double tol, double *__restrict psum,
+    double *__restrict pdir, const int split, long lo, long hi, double *__restrict psum2,
+    double *__restrict corr)
+{
+    const int pw = fab ? 18 : 10;
+    if (i != s->ci) {
+        pydpm_pass_take(s, dz, pw, split, lo, hi, psum, psum2);
+        s->ci = i;
+        pydpm_share6_zero(&s->h, dz);
+    }
+    double *bj = psum + pw * j;
+    if (split && (j < lo || j >= hi)) {
+        bj = psum2 + pw * j;
+        s->fmin = j < s->fmin ? j : s->fmin;
+        s->fmax = j > s->fmax ? j : s->fmax;
+    }
+    if (fab) {
+        double *bi = psum + pw * i;
+        if (split && (i < lo || i >= hi)) {
+            bi = psum2 + pw * i;
+            s->fmin = i < s->fmin ? i : s->fmin;
+            s->fmax = i > s->fmax ? i : s->fmax;
+        }
+        pydpm_psum_fabric(bi, bj, r0, r1, r2);
+    }
+    const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
+    if (__builtin_expect(cross != 0, 0)) {
+        const double sg = (double)cross, ff[3] = {f0, f1, f2}, rr[3] = {r0, r1, r2};
+        const double q = fabs(rz) < tol ? 0.0 : sg / rz;
+        for (int m = 0; m < 3; m++) {
+            corr[3 * m + dz] += sg * ff[m];
+            for (int b = 0; b < 3; b++)
+                if (b != dz)
+                    corr[3 * m + b] += ff[m] * rr[b] * q;
+        }
+    }
+    if (__builtin_expect(fabs(rz) < tol, 0)) {
+        double *b = pdir + 11 * s->nd++;
+        b[0] = xiz;
+        b[1] = b[0] - rz;
+        pydpm_outer_fr(b + 2, f0, f1, f2, r0, r1, r2);
+        for (int m = 0; m < 3; m++)
+            b[2 + 3 * m + dz] = 0.0;
+        return;
+    }
+    /* the six products f (x) u, u = r / r_dz on the columns b0, b1 */
+    const double q = 1.0 / rz;
+    const double u0 = (dz == 0 ? r1 : r0) * q, u1 = (dz == 2 ? r1 : r2) * q;
+    pydpm_share6_add(&s->h, bj, dz, f0, f1, f2, u0, u1);
+}
+
 static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     long na, const int *__restrict act, const int *__restrict pi, const int *__restrict pj,
-    const double *__restrict pfl, const double *__restrict pbr, const double *__restrict x,
+    const double *__restrict pfl, const double *__restrict x,
     const signed char *__restrict img, int anyper, double L0, double L1, double L2,
     const int dz, const int fab, double tol, double *__restrict psum, double *__restrict pdir,
     int nd, const int split, long lo, long hi, double *__restrict psum2, long *fr, int perz,
     double *__restrict corr, int lef, int leg, double les)
 {
-    const int pw = fab ? 18 : 10;
-    long fmin = fr[0], fmax = fr[1];
-    /* the row whose share is in h (-1: none yet) */
-    long ci = -1;
-    pydpm_share6 h;
-    pydpm_share6_zero(&h, dz);
+    pydpm_pass s;
+    s.ci = -1;
+    s.fmin = fr[0];
+    s.fmax = fr[1];
+    s.nd = nd;
+    pydpm_share6_zero(&s.h, dz);
     for (long a = 0; a < na; a++) {
         const long k = act[a], i = pi[k], j = pj[k];
-        if (i != ci) {
-            if (ci >= 0) {
-                const int fo = split && (ci < lo || ci >= hi);
-                if (fo) {
-                    fmin = ci < fmin ? ci : fmin;
-                    fmax = ci > fmax ? ci : fmax;
-                }
-                pydpm_share6_take((fo ? psum2 : psum) + pw * ci, dz, &h);
-            }
-            ci = i;
-            pydpm_share6_zero(&h, dz);
-        }
-        const double *xi = x + 3 * i, *f = pfl + 3 * k;
-        double r0, r1, r2;
+        const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pfl + 3 * k;
+        double r0 = xi[0] - xj[0], r1 = xi[1] - xj[1], r2 = xi[2] - xj[2];
         int cross = 0;
-        if (pbr != NULL) {
-            r0 = pbr[3 * k];
-            r1 = pbr[3 * k + 1];
-            r2 = pbr[3 * k + 2];
-            if (perz)
-                cross = img[3 * k + dz];
-        } else {
-            const double *xj = x + 3 * j;
-            r0 = xi[0] - xj[0];
-            r1 = xi[1] - xj[1];
-            r2 = xi[2] - xj[2];
-            if (anyper) {
-                const signed char *g = img + 3 * k;
-                if (g[0] | g[1] | g[2]) {
-                    r0 += g[0] * L0;
-                    r1 += g[1] * L1;
-                    r2 += g[2] * L2;
-                    if (lef >= 0 && g[leg]) {
-                        /* Lees-Edwards: the image across the sheared face is shifted along
-                           the flow (lef != dz: the engine reads light records for a flow
-                           axis) */
-                        const double sh = g[leg] * les;
-                        if (lef == 0)
-                            r0 += sh;
-                        else if (lef == 1)
-                            r1 += sh;
-                        else
-                            r2 += sh;
-                    }
-                    cross = perz ? g[dz] : 0;
-                } else {
-                    r0 = r0 + 0.0;
-                    r1 = r1 + 0.0;
-                    r2 = r2 + 0.0;
+        if (anyper) {
+            const signed char *g = img + 3 * k;
+            if (g[0] | g[1] | g[2]) {
+                r0 += g[0] * L0;
+                r1 += g[1] * L1;
+                r2 += g[2] * L2;
+                if (lef >= 0 && g[leg]) {
+                    /* Lees-Edwards: the image across the sheared face is shifted along the
+                       flow (lef != dz: the engine reads light records for a flow axis) */
+                    const double sh = g[leg] * les;
+                    if (lef == 0)
+                        r0 += sh;
+                    else if (lef == 1)
+                        r1 += sh;
+                    else
+                        r2 += sh;
                 }
+                cross = perz ? g[dz] : 0;
+            } else {
+                /* no image: what adding the zero shifts gives (a -0.0 becomes +0.0) */
+                r0 = r0 + 0.0;
+                r1 = r1 + 0.0;
+                r2 = r2 + 0.0;
             }
         }
-        double *bj = psum + pw * j;
-        if (split && (j < lo || j >= hi)) {
-            /* rows outside this chunk's [lo, hi) into psum2 (no other chunk writes there),
-               their range kept for the merge */
-            bj = psum2 + pw * j;
-            fmin = j < fmin ? j : fmin;
-            fmax = j > fmax ? j : fmax;
-        }
-        if (fab) {
-            double *bi = psum + pw * i;
-            if (split && (i < lo || i >= hi)) {
-                bi = psum2 + pw * i;
-                fmin = i < fmin ? i : fmin;
-                fmax = i > fmax ? i : fmax;
-            }
-            pydpm_psum_fabric(bi, bj, r0, r1, r2);
-        }
-        if (__builtin_expect(cross != 0, 0)) {
-            const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2), sg = (double)cross;
-            const double rr[3] = {r0, r1, r2};
-            const double q = fabs(rz) < tol ? 0.0 : sg / rz;
-            for (int m = 0; m < 3; m++) {
-                corr[3 * m + dz] += sg * f[m];
-                for (int b = 0; b < 3; b++)
-                    if (b != dz)
-                        corr[3 * m + b] += f[m] * rr[b] * q;
-            }
-        }
-        const double rz = dz == 0 ? r0 : (dz == 1 ? r1 : r2);
-        if (__builtin_expect(fabs(rz) < tol, 0)) {
-            double *b = pdir + 11 * nd++;
-            b[0] = xi[dz];
-            b[1] = b[0] - rz;
-            pydpm_outer_fr(b + 2, f[0], f[1], f[2], r0, r1, r2);
-            for (int m = 0; m < 3; m++)
-                b[2 + 3 * m + dz] = 0.0;
-            continue;
-        }
-        /* the six products f (x) u, u = r / r_dz on the columns b0, b1 */
-        const double q = 1.0 / rz;
-        const double u0 = (dz == 0 ? r1 : r0) * q, u1 = (dz == 2 ? r1 : r2) * q;
-        pydpm_share6_add(&h, bj, dz, f[0], f[1], f[2], u0, u1);
+        pydpm_pass_pair(&s, i, j, f[0], f[1], f[2], r0, r1, r2, cross, xi[dz], dz, fab, tol,
+                        psum, pdir, split, lo, hi, psum2, corr);
     }
-    if (ci >= 0) {
-        const int fo = split && (ci < lo || ci >= hi);
-        if (fo) {
-            fmin = ci < fmin ? ci : fmin;
-            fmax = ci > fmax ? ci : fmax;
+    pydpm_pass_take(&s, dz, fab ? 18 : 10, split, lo, hi, psum, psum2);
+    fr[0] = s.fmin;
+    fr[1] = s.fmax;
+    return s.nd;
+}
+
+/* the same over compact records: nseg segments, rec + s0[g] .. + s0[g] + sn[g], in order */
+static inline __attribute__((always_inline)) int pydpm_psum_crec_dz(
+    int nseg, const long *s0, const long *sn, const pydpm_crec *__restrict rec,
+    const double *__restrict x, const int dz, const int fab, double tol,
+    double *__restrict psum, double *__restrict pdir, int nd, const int split, long lo,
+    long hi, double *__restrict psum2, long *fr, double *__restrict corr)
+{
+    pydpm_pass s;
+    s.ci = -1;
+    s.fmin = fr[0];
+    s.fmax = fr[1];
+    s.nd = nd;
+    pydpm_share6_zero(&s.h, dz);
+    for (int g = 0; g < nseg; g++) {
+        const pydpm_crec *e = rec + s0[g], *end = e + sn[g];
+        for (; e < end; e++) {
+            const long i = e->i;
+            pydpm_pass_pair(&s, i, e->j, e->f[0], e->f[1], e->f[2], e->r[0], e->r[1], e->r[2],
+                            e->cross, x[3 * i + dz], dz, fab, tol, psum, pdir, split, lo, hi,
+                            psum2, corr);
         }
-        pydpm_share6_take((fo ? psum2 : psum) + pw * ci, dz, &h);
     }
-    fr[0] = fmin;
-    fr[1] = fmax;
-    return nd;
+    pydpm_pass_take(&s, dz, fab ? 18 : 10, split, lo, hi, psum, psum2);
+    fr[0] = s.fmin;
+    fr[1] = s.fmax;
+    return s.nd;
 }
 
 /* The candidates k < P with pact[k] set, in order, into alist; returns their number (without
@@ -330,7 +379,7 @@ static inline long pydpm_list_active(long P, const unsigned char *__restrict pac
    if none); without split the serial pass (pydpm_psum_light). The axis, the fabric flag and
    split are constants in each copy of pydpm_psum_light_dz. */
 static int pydpm_psum_light_split(long na, const int *act, const int *pi, const int *pj,
-                                  const double *pfl, const double *pbr, const double *x, const signed char *img,
+                                  const double *pfl, const double *x, const signed char *img,
                                   int anyper, double L0, double L1, double L2, int dz, int fab,
                                   double tol, double *psum, double *pdir, int nd, int split,
                                   long lo, long hi, double *psum2, long *fr, int perz,
@@ -338,10 +387,9 @@ static int pydpm_psum_light_split(long na, const int *act, const int *pi, const 
 {
     fr[0] = 0x7fffffffL;
     fr[1] = -1;
-#define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, pbr, x, img, anyper, L0,  \
-                                                  L1, L2, DZ, FAB, tol, psum, pdir, nd, S, lo, \
-                                                  hi, psum2, fr, perz, corr, lef, leg, \
-                                                  les)
+#define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0, L1, \
+                                                  L2, DZ, FAB, tol, psum, pdir, nd, S, lo, hi, \
+                                                  psum2, fr, perz, corr, lef, leg, les)
 #define PYDPM_PSL_DZ(FAB, S) (dz == 2 ? PYDPM_PSL(2, FAB, S)                                 \
                               : (dz == 0 ? PYDPM_PSL(0, FAB, S) : PYDPM_PSL(1, FAB, S)))
     if (split)
@@ -353,15 +401,34 @@ static int pydpm_psum_light_split(long na, const int *act, const int *pi, const 
 
 /* The serial pass: pydpm_psum_light_split without the split */
 static int pydpm_psum_light(long na, const int *act, const int *pi, const int *pj,
-                            const double *pfl, const double *pbr, const double *x, const signed char *img,
+                            const double *pfl, const double *x, const signed char *img,
                             int anyper, double L0, double L1, double L2, int dz, int fab,
                             double tol, double *psum, double *pdir, int nd, int perz,
                             double *corr, int lef, int leg, double les)
 {
     long fr[2];
-    return pydpm_psum_light_split(na, act, pi, pj, pfl, pbr, x, img, anyper, L0, L1, L2, dz, fab,
-                                  tol, psum, pdir, nd, 0, 0, 0, psum, fr, perz, corr, lef, leg,
-                                  les);
+    return pydpm_psum_light_split(na, act, pi, pj, pfl, x, img, anyper, L0, L1, L2, dz, fab, tol,
+                                  psum, pdir, nd, 0, 0, 0, psum, fr, perz, corr, lef, leg, les);
+}
+
+/* The pass over compact records (split as in pydpm_psum_light_split; serial: split 0) */
+static int pydpm_psum_crec(int nseg, const long *s0, const long *sn, const void *rec,
+                           const double *x, int dz, int fab, double tol, double *psum,
+                           double *pdir, int nd, int split, long lo, long hi, double *psum2,
+                           long *fr, double *corr)
+{
+    const pydpm_crec *r = (const pydpm_crec *)rec;
+    fr[0] = 0x7fffffffL;
+    fr[1] = -1;
+#define PYDPM_PSC(DZ, FAB, S) pydpm_psum_crec_dz(nseg, s0, sn, r, x, DZ, FAB, tol, psum, pdir, \
+                                                 nd, S, lo, hi, psum2, fr, corr)
+#define PYDPM_PSC_DZ(FAB, S) (dz == 2 ? PYDPM_PSC(2, FAB, S)                                 \
+                              : (dz == 0 ? PYDPM_PSC(0, FAB, S) : PYDPM_PSC(1, FAB, S)))
+    if (split)
+        return fab ? PYDPM_PSC_DZ(1, 1) : PYDPM_PSC_DZ(0, 1);
+    return fab ? PYDPM_PSC_DZ(1, 0) : PYDPM_PSC_DZ(0, 0);
+#undef PYDPM_PSC_DZ
+#undef PYDPM_PSC
 }
 
 #endif
