@@ -116,6 +116,16 @@ static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict b
    psum2 instead (no other chunk writes there), their least and largest index into fr.
    Both return nd plus the pairs listed. */
 
+/* the passes in an x86-64-v4 (AVX-512) and a v3 (AVX2 + FMA) version beside the baseline,
+   chosen at load time (GCC on x86-64): the same intrinsics VEX-encoded, with fused
+   multiply-adds (about 15 % less time per pair than the SSE2 form on the CG benchmark scene) */
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 11
+#define PYDPM_PASS_CLONES \
+    __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define PYDPM_PASS_CLONES
+#endif
+
 /* A compact record of an interacting candidate (64 bytes): the force on i, the branch vector
    r = x_i - x_j (+ the image shift) as the pair loop formed it, the pair, and the image
    index along the resolved axis (0 unless that axis is periodic) */
@@ -378,6 +388,7 @@ static inline long pydpm_list_active(long P, const unsigned char *__restrict pac
    with the rows outside [lo, hi) into psum2 (fr: their least and largest index, fr[1] < fr[0]
    if none); without split the serial pass (pydpm_psum_light). The axis, the fabric flag and
    split are constants in each copy of pydpm_psum_light_dz. */
+PYDPM_PASS_CLONES
 static int pydpm_psum_light_split(long na, const int *act, const int *pi, const int *pj,
                                   const double *pfl, const double *x, const signed char *img,
                                   int anyper, double L0, double L1, double L2, int dz, int fab,
@@ -412,6 +423,7 @@ static int pydpm_psum_light(long na, const int *act, const int *pi, const int *p
 }
 
 /* The pass over compact records (split as in pydpm_psum_light_split; serial: split 0) */
+PYDPM_PASS_CLONES
 static int pydpm_psum_crec(int nseg, const long *s0, const long *sn, const void *rec,
                            const double *x, int dz, int fab, double tol, double *psum,
                            double *pdir, int nd, int split, long lo, long hi, double *psum2,
