@@ -11,7 +11,8 @@ active flag, the force on the particle and the contact point (6 doubles).
 
 A hook that coarse-grains contact stress on a 1D grid of axis ``dz`` can ask for per-particle
 pair sums instead of pair records (``record & CG_REC_PSUM``; after every pair loop, serial or
-threaded, fast or generic, from its light records: pairsum.h ``pydpm_psum_light``): for every
+threaded, fast or generic, from its light records or the fast loop's compact records:
+pairsum.h ``pydpm_psum_light``, ``pydpm_psum_crec``): for every
 interacting pair (i, j) with force f on i and branch vector
 r = x_i - x_j, T = f (x) r / r_dz (9 doubles, T[3a + b] = f_a r_b / r_dz) is subtracted from
 row i and added to row j of ``psum`` (n, 10: 9 values and a zero pad; or n, 18 if the hook asks
