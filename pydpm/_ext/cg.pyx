@@ -1709,18 +1709,21 @@ cdef extern from *:
                     cg_inter_v8(mk, p0, p1, p2, v0, v1, v2, b, zero_b, &V0, &V1, &V2);
                     const double t2 = tt * tt;
                     const double tp[6] = {1.0, tt, t2, t2 * tt, t2 * t2, t2 * t2 * tt};
+                    /* V0 holds kinetic values only: their 6th power is never read */
                     for (int q = 0; q < 6; q++) {
                         const double pq = tp[q];
                         const cg_v8 P = {pq, pq, pq, pq, pq, pq, pq, pq};
                         const cg_v4 P4 = {pq, pq, pq, pq};
-                        a0[q] += P * V0;
+                        if (q < 5)
+                            a0[q] += P * V0;
                         a1[q] += P * V1;
                         a2[q] += P4 * V2;
                     }
                 }
                 for (int q = 0; q < 6; q++) {
                     double *__restrict y = row + 20 * q;
-                    cg_st8(y, cg_ld8(y) + a0[q]);
+                    if (q < 5)
+                        cg_st8(y, cg_ld8(y) + a0[q]);
                     cg_st8(y + 8, cg_ld8(y + 8) + a1[q]);
                     cg_st4(y + 16, cg_ld4(y + 16) + a2[q]);
                 }
@@ -1818,18 +1821,21 @@ cdef extern from *:
                                 &V4);
                     const double t2 = tt * tt;
                     const double tp[6] = {1.0, tt, t2, t2 * tt, t2 * t2, t2 * t2 * tt};
+                    /* V0 and V1 hold kinetic values only: their 6th power is never read */
                     for (int q = 0; q < 6; q++) {
                         const double pq = tp[q];
                         const cg_v4 P = {pq, pq, pq, pq};
-                        a[q][0] += P * V0;
-                        a[q][1] += P * V1;
+                        if (q < 5) {
+                            a[q][0] += P * V0;
+                            a[q][1] += P * V1;
+                        }
                         a[q][2] += P * V2;
                         a[q][3] += P * V3;
                         a[q][4] += P * V4;
                     }
                 }
                 for (int q = 0; q < 6; q++)
-                    for (int m = 0; m < 5; m++) {
+                    for (int m = q < 5 ? 0 : 2; m < 5; m++) {
                         double *__restrict y = row + 20 * q + 4 * m;
                         cg_st4(y, cg_ld4(y) + a[q][m]);
                     }
