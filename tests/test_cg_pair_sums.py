@@ -474,26 +474,36 @@ def test_pair_sums_after_the_generic_pair_loop_equal_post_processing(fields):
         assert np.array_equal(avg[1].data[name], avg[2].data[name]), name
 
 
+def per_setting(switch, run):
+    """run() once with the engine module's switch ``switch`` (set_kick_view, ...) on and once
+    off, the old setting restored after; {True: ..., False: ...}"""
+    from pydpm._ext import engine as _e
+    out = {}
+    for on in (True, False):
+        old = getattr(_e, switch)(on)
+        try:
+            out[on] = run()
+        finally:
+            getattr(_e, switch)(old)
+    return out
+
+
 @pytest.mark.parametrize("threads", [None, 2])
 def test_kicked_velocities_for_the_hooks_give_the_separate_kicks_numbers(threads):
     # a step after which a hook is due keeps its closing kick fused into the next step and
     # hands the hooks v + h F/m (Engine vkick); with a separate kick pass instead
     # (set_kick_view(False)) the averages and the trajectory are bit for bit the same
-    from pydpm._ext import engine as _e
-    out = {}
-    for on in (True, False):
-        old = _e.set_kick_view(on)
-        try:
-            sim = falling()
-            if threads:
-                sim.engine.set_threads(threads)
-            grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
-            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
-            sim.writers[:] = [w]
-            sim.run(steps=8, progress=False)
-            out[on] = (w.average, sim.particles.position.copy(), sim.particles.velocity.copy())
-        finally:
-            _e.set_kick_view(old)
+    def run():
+        sim = falling()
+        if threads:
+            sim.engine.set_threads(threads)
+        grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+        w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", fields=FIELDS)
+        sim.writers[:] = [w]
+        sim.run(steps=8, progress=False)
+        return w.average, sim.particles.position.copy(), sim.particles.velocity.copy()
+
+    out = per_setting("set_kick_view", run)
     for name in out[True][0].data:
         assert np.array_equal(out[True][0].data[name], out[False][0].data[name]), name
     assert np.array_equal(out[True][1], out[False][1])
@@ -510,26 +520,23 @@ def test_compact_records_give_the_pass_the_same_numbers(threads, fields, axis):
     # resolved axis) for the pair sums' pass; with light records instead, which the pass
     # lists and forms the branch vectors from (set_pass_records(False)), the averages are
     # bit for bit the same, serial and on two threads, along z and along the periodic x
-    from pydpm._ext import engine as _e
-    out = {}
     kw = {"fields": FIELDS} if fields == "stress" else {}
-    for on in (True, False):
-        old = _e.set_pass_records(on)
-        try:
-            sim = falling()
-            if threads:
-                sim.engine.set_threads(threads)
-            assert sim.periodic[0] and sim.periodic[1]
-            grid = cg.Grid(axis, domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
-            w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", **kw)
-            sim.writers[:] = [w]
-            p0, f0 = sim.engine.psum_passes, sim.engine.fast_passes
-            sim.run(steps=8, progress=False)
-            assert sim.engine.psum_passes - p0 == w.count == 9
-            assert sim.engine.fast_passes - f0 >= 8          # the fast loop wrote them
-            out[on] = w.average
-        finally:
-            _e.set_pass_records(old)
+
+    def run():
+        sim = falling()
+        if threads:
+            sim.engine.set_threads(threads)
+        assert sim.periodic[0] and sim.periodic[1]
+        grid = cg.Grid(axis, domain=((0, 0, -2e-3), (L, L, 0.03)), n=60)
+        w = cg.RuntimeCG(grid, cg.Lucy(2e-3), average="time", **kw)
+        sim.writers[:] = [w]
+        p0, f0 = sim.engine.psum_passes, sim.engine.fast_passes
+        sim.run(steps=8, progress=False)
+        assert sim.engine.psum_passes - p0 == w.count == 9
+        assert sim.engine.fast_passes - f0 >= 8          # the fast loop wrote them
+        return w.average
+
+    out = per_setting("set_pass_records", run)
     for name in out[True].data:
         assert np.array_equal(out[True].data[name], out[False].data[name]), name
     assert np.abs(out[True].contact_stress).max() > 0

@@ -290,6 +290,30 @@ static inline __attribute__((always_inline)) void pydpm_pass_pair(
     pydpm_share6_add(&s->h, bj, dz, f0, f1, f2, u0, u1);
 }
 
+/* a pass's state at its start (no share yet; the rows outside the chunk so far in fr) */
+static inline __attribute__((always_inline)) pydpm_pass pydpm_pass_start(const int dz, int nd,
+                                                                         const long *fr)
+{
+    pydpm_pass s;
+    s.ci = -1;
+    s.fmin = fr[0];
+    s.fmax = fr[1];
+    s.nd = nd;
+    pydpm_share6_zero(&s.h, dz);
+    return s;
+}
+
+/* the last share off its row; the rows outside the chunk into fr; returns nd */
+static inline __attribute__((always_inline)) int pydpm_pass_finish(
+    pydpm_pass *s, const int dz, const int fab, const int split, long lo, long hi,
+    double *__restrict psum, double *__restrict psum2, long *fr)
+{
+    pydpm_pass_take(s, dz, fab ? 18 : 10, split, lo, hi, psum, psum2);
+    fr[0] = s->fmin;
+    fr[1] = s->fmax;
+    return s->nd;
+}
+
 static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     long na, const int *__restrict act, const int *__restrict pi, const int *__restrict pj,
     const double *__restrict pfl, const double *__restrict x,
@@ -298,12 +322,7 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     int nd, const int split, long lo, long hi, double *__restrict psum2, long *fr, int perz,
     double *__restrict corr, int lef, int leg, double les)
 {
-    pydpm_pass s;
-    s.ci = -1;
-    s.fmin = fr[0];
-    s.fmax = fr[1];
-    s.nd = nd;
-    pydpm_share6_zero(&s.h, dz);
+    pydpm_pass s = pydpm_pass_start(dz, nd, fr);
     for (long a = 0; a < na; a++) {
         const long k = act[a], i = pi[k], j = pj[k];
         const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pfl + 3 * k;
@@ -337,10 +356,7 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
         pydpm_pass_pair(&s, i, j, f[0], f[1], f[2], r0, r1, r2, cross, xi[dz], dz, fab, tol,
                         psum, pdir, split, lo, hi, psum2, corr);
     }
-    pydpm_pass_take(&s, dz, fab ? 18 : 10, split, lo, hi, psum, psum2);
-    fr[0] = s.fmin;
-    fr[1] = s.fmax;
-    return s.nd;
+    return pydpm_pass_finish(&s, dz, fab, split, lo, hi, psum, psum2, fr);
 }
 
 /* the same over compact records: nseg segments, rec + s0[g] .. + s0[g] + sn[g], in order */
@@ -350,12 +366,7 @@ static inline __attribute__((always_inline)) int pydpm_psum_crec_dz(
     double *__restrict psum, double *__restrict pdir, int nd, const int split, long lo,
     long hi, double *__restrict psum2, long *fr, double *__restrict corr)
 {
-    pydpm_pass s;
-    s.ci = -1;
-    s.fmin = fr[0];
-    s.fmax = fr[1];
-    s.nd = nd;
-    pydpm_share6_zero(&s.h, dz);
+    pydpm_pass s = pydpm_pass_start(dz, nd, fr);
     for (int g = 0; g < nseg; g++) {
         const pydpm_crec *e = rec + s0[g], *end = e + sn[g];
         for (; e < end; e++) {
@@ -365,10 +376,7 @@ static inline __attribute__((always_inline)) int pydpm_psum_crec_dz(
                             psum2, corr);
         }
     }
-    pydpm_pass_take(&s, dz, fab ? 18 : 10, split, lo, hi, psum, psum2);
-    fr[0] = s.fmin;
-    fr[1] = s.fmax;
-    return s.nd;
+    return pydpm_pass_finish(&s, dz, fab, split, lo, hi, psum, psum2, fr);
 }
 
 /* The candidates k < P with pact[k] set, in order, into alist; returns their number (without
@@ -383,6 +391,13 @@ static inline long pydpm_list_active(long P, const unsigned char *__restrict pac
     }
     return na;
 }
+
+/* The copy of a pass for the constants dz, fab and split: CALL(DZ, FAB, S) */
+#define PYDPM_PASS_DZ(CALL, FAB, S) \
+    (dz == 2 ? CALL(2, FAB, S) : (dz == 0 ? CALL(0, FAB, S) : CALL(1, FAB, S)))
+#define PYDPM_PASS_COPY(CALL)                                                    \
+    (split ? (fab ? PYDPM_PASS_DZ(CALL, 1, 1) : PYDPM_PASS_DZ(CALL, 0, 1))        \
+           : (fab ? PYDPM_PASS_DZ(CALL, 1, 0) : PYDPM_PASS_DZ(CALL, 0, 0)))
 
 /* One chunk of the threaded engines' pass (Engine._psum_pass_split, split): the same sums,
    with the rows outside [lo, hi) into psum2 (fr: their least and largest index, fr[1] < fr[0]
@@ -401,12 +416,7 @@ static int pydpm_psum_light_split(long na, const int *act, const int *pi, const 
 #define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0, L1, \
                                                   L2, DZ, FAB, tol, psum, pdir, nd, S, lo, hi, \
                                                   psum2, fr, perz, corr, lef, leg, les)
-#define PYDPM_PSL_DZ(FAB, S) (dz == 2 ? PYDPM_PSL(2, FAB, S)                                 \
-                              : (dz == 0 ? PYDPM_PSL(0, FAB, S) : PYDPM_PSL(1, FAB, S)))
-    if (split)
-        return fab ? PYDPM_PSL_DZ(1, 1) : PYDPM_PSL_DZ(0, 1);
-    return fab ? PYDPM_PSL_DZ(1, 0) : PYDPM_PSL_DZ(0, 0);
-#undef PYDPM_PSL_DZ
+    return PYDPM_PASS_COPY(PYDPM_PSL);
 #undef PYDPM_PSL
 }
 
@@ -434,12 +444,7 @@ static int pydpm_psum_crec(int nseg, const long *s0, const long *sn, const void 
     fr[1] = -1;
 #define PYDPM_PSC(DZ, FAB, S) pydpm_psum_crec_dz(nseg, s0, sn, r, x, DZ, FAB, tol, psum, pdir, \
                                                  nd, S, lo, hi, psum2, fr, corr)
-#define PYDPM_PSC_DZ(FAB, S) (dz == 2 ? PYDPM_PSC(2, FAB, S)                                 \
-                              : (dz == 0 ? PYDPM_PSC(0, FAB, S) : PYDPM_PSC(1, FAB, S)))
-    if (split)
-        return fab ? PYDPM_PSC_DZ(1, 1) : PYDPM_PSC_DZ(0, 1);
-    return fab ? PYDPM_PSC_DZ(1, 0) : PYDPM_PSC_DZ(0, 0);
-#undef PYDPM_PSC_DZ
+    return PYDPM_PASS_COPY(PYDPM_PSC);
 #undef PYDPM_PSC
 }
 
