@@ -429,8 +429,8 @@ cdef class Engine:
     # the fast pair loop's compact records (Ctx.pcr, 64-byte aligned in pcrbuf) and the
     # segments of them the pass reads in order (one per pairs_fast call)
     cdef double[::1] pcrbuf
-    cdef Py_ssize_t pcs0[FAST_CHUNKS]
-    cdef Py_ssize_t pcsn[FAST_CHUNKS]
+    cdef long pcs0[FAST_CHUNKS]
+    cdef long pcsn[FAST_CHUNKS]
     cdef int npcs
     cdef cg_hook_fn hook_fn[CG_MAX_HOOKS]
     cdef void* hook_state[CG_MAX_HOOKS]
@@ -3082,7 +3082,7 @@ cdef extern from *:
     #include "pairsum.h"
     """
     long pydpm_list_active(long P, const unsigned char* pact, int* alist) noexcept nogil
-    int pydpm_psum_crec(int nseg, const Py_ssize_t* s0, const Py_ssize_t* sn,
+    int pydpm_psum_crec(int nseg, const long* s0, const long* sn,
                         const pydpm_crec* rec, const double* x, int dz, int fab, double tol,
                         double* psum, double* pdir, int nd, int split, long lo, long hi,
                         double* psum2, long* fr, double* corr) noexcept nogil
