@@ -1503,6 +1503,41 @@ cdef extern from *:
         return 0;
     }
 
+    /* A contact nearly perpendicular to the grid axis (Lucy, |z_a - z_b| < tol c) by the
+       midpoint rule with its second-order term, int_0^1 phi = phi(u) + L^2/24 phi''(u) (u the
+       midpoint, L = z_a - z_b), as moments of the bucket of u (the particles' keys, t = u -
+       z_bucket): row key of Mp (CG_PW doubles) += T[m] t^q at 9 q + m (q < 5) and L^2/24 T[m]
+       t^q at CG_PW2 + 9 q + m (q < 3, phi'' of degree 2). One pair costs the same on any
+       grid, instead of a weight and 9 updates per grid point in its reach (a monolayer on a
+       fine grid: every pair). Returns 2 if the key is out of range (as cg_poly_key). */
+    #define CG_PW 72
+    #define CG_PW2 45
+    static int cg_pdir_moments(double za, double zb, const double *__restrict T, double gmin,
+                               double gh, double ih, int G, double c, int A1,
+                               double *__restrict Mp, unsigned char *__restrict usedp)
+    {
+        const double cih = c * ih;
+        const int ci = (int)cih;
+        const double cf = cih - ci, tb = G + ci + 4.0;
+        const double u = 0.5 * (za + zb), qz = (za - zb) * (za - zb) / 24.0;
+        int key;
+        double t;
+        if (ci + 2 > A1 || cg_poly_key(u, gmin, gh, ih, G, ci, cf, tb, A1, &key, &t))
+            return 2;
+        usedp[key] = 1;
+        double *__restrict row = Mp + (Py_ssize_t)key * CG_PW;
+        const double tp[5] = {1.0, t, t * t, t * t * t, (t * t) * (t * t)};
+        for (int q = 0; q < 5; q++)
+            for (int m = 0; m < 9; m++)
+                row[9 * q + m] += tp[q] * T[m];
+        for (int q = 0; q < 3; q++) {
+            const double a = qz * tp[q];
+            for (int m = 0; m < 9; m++)
+                row[CG_PW2 + 9 * q + m] += a * T[m];
+        }
+        return 0;
+    }
+
     /* The bucket keys and t of particles k0 .. n-1 (cg_poly_key for each), 8 at a time with
        AVX-512 (x86-64 with GCC; the caller checks cg_use_wide): the z of 8 particles from three
        loads and two permutes, the clamped form of cg_poly_key (inside the grid the same key),
@@ -2568,6 +2603,10 @@ cdef extern from *:
     }
     """
 cdef extern from * nogil:
+    int CG_PW
+    int CG_PW2
+    int cg_pdir_moments(double za, double zb, const double* T, double gmin, double gh,
+                        double ih, int G, double c, int A1, double* Mp, unsigned char* usedp)
     void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
     void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
     void pydpm_outer_fr(double* T, double f0, double f1, double f2, double r0, double r1,
@@ -2650,6 +2689,9 @@ cdef struct AccState:
     double Lper[3]
     double pc[5]       # shape(t) = sum pc[k] t^k (polynomial kinds)
     double qc[6]       # Q(t) = int_0^t shape = sum qc[k] t^k
+    double p2[3]       # shape''(t) = sum p2[k] t^k (Lucy: the pairs of cg_pdir_moments)
+    double* Mp         # Lucy with contact stress: (buckets, CG_PW) moments of the contacts
+    unsigned char* usedp   # nearly perpendicular to the axis (cg_pdir_moments), or NULL
     int groups
     int nk             # particle columns AC_RHO .. nk-1 scattered with phi
     double tmin
@@ -2902,22 +2944,14 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
         for q in range(vw.nd):
             za = vw.pdir[11 * q]
             zb = vw.pdir[11 * q + 1]
-            if ft == LUCY and fabs(za - zb) < ctol:
+            if ft == LUCY and fabs(za - zb) < ctol and s.Mp != NULL:
                 # |z_a - z_b| < tol c: the midpoint rule with its second-order term,
                 # int_0^1 phi = phi(u_m) + L^2/24 phi''(u_m) + O(L^3 phi''') (Lucy is C^2:
-                # relative error below 1e-11 for tol = 1e-4)
-                u = 0.5 * (za + zb)
-                qz = (za - zb) * (za - zb) / 24.0
-                i0 = first_in_reach(u, c, gmin, gh, ih, G)
-                g = i0
-                while g < G and gmin + g * gh - u < c:
-                    t = fabs(gmin + g * gh - u)
-                    wgt = norm * (horner5(s.pc, t) + qz * (2.0 * s.pc[2] + t * (6.0 * s.pc[3]
-                                                                         + 12.0 * s.pc[4] * t)))
-                    row = W + g * NW + AC_CS
-                    for m in range(9):
-                        row[m] += wgt * vw.pdir[11 * q + 2 + m]
-                    g += 1
+                # relative error below 1e-11 for tol = 1e-4), as moments of u's bucket
+                if cg_pdir_moments(za, zb, vw.pdir + 11 * q + 2, gmin, gh, ih, G, c, A1,
+                                   s.Mp, s.usedp):
+                    s.error = 2
+                    return 0
             else:
                 line_item(1, &za, &zb, vw.pdir + 11 * q + 2, AC_CS, 0, ft, c, w, norm, s.pc,
                           &s.gmin, &s.gh, &s.G, dstride, W, NULL, False)
@@ -3375,6 +3409,29 @@ cdef void moments_to_grid(const AccState* s, double* out) noexcept nogil:
                 acc_ += sat[9 * g + m]
                 out[g * NW + AC_CS + m] += norm * 2.0 * half * acc_
         free(sat)
+    if s.Mp != NULL:
+        # the contacts nearly perpendicular to the axis (cg_pdir_moments): phi-weighted
+        # with phi''-weighted corrections on the grid points within reach
+        for key in range(nbk):
+            if not s.usedp[key]:
+                continue
+            mrow = s.Mp + <Py_ssize_t>key * CG_PW
+            b = key % A1
+            a = (key // A1) % A1
+            gs = key // (A1 * A1)
+            zs = s.gmin + gs * s.gh
+            for g in range(gs - a, gs + b):
+                D = (s.gmin + g * s.gh) - zs
+                shifted_coef(s.pc, 4, 1.0 if g < gs else -1.0, D, ep)
+                shifted_coef(s.p2, 2, 1.0 if g < gs else -1.0, D, eq)
+                row = out + g * NW + AC_CS
+                for m in range(9):
+                    acc_ = 0.0
+                    for j in range(5):
+                        acc_ += ep[j] * mrow[9 * j + m]
+                    for j in range(3):
+                        acc_ += eq[j] * mrow[CG_PW2 + 9 * j + m]
+                    row[m] += norm * acc_
 
 
 cdef inline void outer_fr(const double* f, double r0, double r1, double r2,
@@ -3451,7 +3508,7 @@ cdef class Accumulator:
     since the last call.
     """
     cdef AccState s
-    cdef object _mass, _acc, _gidx, _W, _M, _used, _skey, _sord, _stt, _scnt, _sy
+    cdef object _mass, _acc, _gidx, _W, _M, _used, _skey, _sord, _stt, _scnt, _sy, _Mp, _usedp
     cdef public long long every, last_step
     cdef public bint needs_contacts
     cdef public bint use_pair_sums     # offer pair_sums to the engine (False: light records)
@@ -3464,6 +3521,8 @@ cdef class Accumulator:
         self.s.ntimes = 0
         self.s.M2 = NULL
         self.s.used2 = NULL
+        self.s.Mp = NULL
+        self.s.usedp = NULL
         self.s.scnt2 = NULL
 
     def __init__(self, int dz, double gmin, double gh, int G, int ftype, double cutoff,
@@ -3569,8 +3628,19 @@ cdef class Accumulator:
         cdef double[:, ::1] Mv = self._M
         cdef unsigned char[::1] uv = self._used
         cdef int[::1] cv = self._scnt
+        cdef double[:, ::1] Mpv
+        cdef unsigned char[::1] upv
         self.s.M = &Mv[0, 0]
         self.s.used = &uv[0]
+        if ftype == LUCY and groups & GR_CONTACT:
+            self._Mp = np.zeros((nbk, CG_PW))
+            self._usedp = np.zeros(nbk, np.uint8)
+            Mpv = self._Mp
+            upv = self._usedp
+            self.s.Mp = &Mpv[0, 0]
+            self.s.usedp = &upv[0]
+            for k in range(3):
+                self.s.p2[k] = (k + 2) * (k + 1) * self.s.pc[k + 2]
         self.s.scnt = &cv[0]
         self.s.count = 0
         self.s.halves = 0
