@@ -327,6 +327,16 @@ def test_runtime_selection_and_validation():
         _ = cg.RuntimeCG(grid, cg.Lucy(2e-3)).average
     with pytest.raises(ConfigurationError):
         cg.RuntimeCG(grid, cg.Lucy(2e-3), mask=np.ones(3, bool)).evaluate(sim)
+    # field names are checked when the writer is made, not when a run writes them
+    with pytest.raises(ConfigurationError, match="unknown field 'densty'"):
+        cg.RuntimeCG(grid, cg.Lucy(2e-3), fields=("density", "densty"))
+    with pytest.raises(ConfigurationError, match="needs gradients=True"):
+        cg.RuntimeCG(grid, cg.Lucy(2e-3), fields=("density_gradient",))
+    with pytest.raises(ConfigurationError, match="at least one"):
+        cg.RuntimeCG(grid, cg.Lucy(2e-3), fields=())
+    assert cg.RuntimeCG(grid, cg.Lucy(2e-3), fields="density").fields == ("density",)
+    assert cg.RuntimeCG(grid, cg.Lucy(2e-3), fields=("density_gradient",),
+                        gradients=True).fields == ("density_gradient",)
     # along a periodic axis the grid domain must be the simulation's (it sets the period)
     bad = cg.Grid("Z", domain=((0, 0, 0), (L / 2, L, 0.02)), n=10)
     with pytest.raises(ConfigurationError, match="periodic axis x"):
@@ -404,6 +414,16 @@ def test_cg_main_command_line(saved, tmp_path):
     _hdr, cols = cg.read_stat(out2)
     assert len(cols["density"]) == 40
     assert post.cg_main([str(d / "missing.h5"), "--out", str(out2)]) != 0
+    # --fields picks the columns; unknown names and grid sizes that do not fit are errors
+    out3 = tmp_path / "some.stat"
+    rc = post.cg_main([str(d / "run.h5"), "--n", "40", "--width", "2e-3", "--average",
+                       "--fields", "density", "pressure", "--out", str(out3)])
+    assert rc == 0
+    _hdr, cols = cg.read_stat(out3)
+    assert set(cols) == {"time", "z", "density", "pressure"}
+    for bad in (["--fields", "densty"], ["--coordinates", "XZ", "--n", "3", "4", "5"],
+                ["--coordinates", "XZ", "--min", "0", "0", "0"]):
+        assert post.cg_main([str(d / "run.h5"), "--out", str(out3)] + bad) == 2
 
 
 @pytest.mark.parametrize("threads", [0, 1])

@@ -96,6 +96,12 @@ class Grid:
             z = rel @ self.axis
             self.zrange = (float(z.min()), float(z.max()))
             rmax = float(np.linalg.norm(rel - np.outer(z, self.axis), axis=1).max())
+        for name, val in (("n", n), ("min", min), ("max", max)):
+            k = np.size(val) if val is not None else 1
+            if d and k not in (1, d):
+                raise ConfigurationError(
+                    f"{name} takes 1 or {d} value(s) for coordinates {self.coordinates}, "
+                    f"got {k}: {val!r}")
         nn = np.broadcast_to(np.asarray(n), (d,)) if d else np.zeros(0, int)
         if d and (not np.all(np.equal(np.mod(nn, 1), 0)) or np.any(nn < 1)):
             raise ConfigurationError(f"n must be integers >= 1 per resolved direction, got {n!r}")
@@ -152,5 +158,5 @@ class Grid:
         return a.reshape(self.shape + a.shape[1:])
 
     def __repr__(self):
-        return f"Grid({self.coordinates!r}, n={list(self.n)}, min={list(self.min)}, " \
-               f"max={list(self.max)})"
+        return f"Grid({self.coordinates!r}, n={self.n.tolist()}, min={self.min.tolist()}, " \
+               f"max={self.max.tolist()})"

@@ -37,7 +37,7 @@ from ..errors import ConfigurationError
 from .coordinates import COORDINATES, Grid
 from .fields import CG, Fields
 from .functions import Gaussian, Heaviside, Linear, Lucy
-from .stat import write_hdf5, write_stat
+from .stat import DEFAULT_FIELDS, write_hdf5, write_stat
 from .temporal import TimeAverage
 
 __all__ = ["cg_main", "evaluate_mercury", "evaluate_snapshot", "evaluate_trajectory",
@@ -256,6 +256,8 @@ def _parser():
     ap.add_argument("--fstat", default=None, help=".fstat file (default: next to the .data)")
     ap.add_argument("--out", default=None, help="output .stat file (default INPUT.stat)")
     ap.add_argument("--hdf5", default=None, help="also write the fields to this HDF5 file")
+    ap.add_argument("--fields", nargs="+", default=None, metavar="NAME",
+                    help="fields to write (default: " + " ".join(DEFAULT_FIELDS) + ")")
     ap.add_argument("--quiet", action="store_true")
     return ap
 
@@ -297,6 +299,12 @@ def cg_main(argv=None) -> int:
         width = args.width if args.width is not None else 2.0 * rmax
         f = FUNCTIONS[args.function](width)
         d = len(COORDINATES[args.coordinates])
+        from .runtime import FIELD_GROUPS
+        names = DEFAULT_FIELDS if args.fields is None else tuple(args.fields)
+        for name in names:
+            if name not in FIELD_GROUPS:
+                raise ConfigurationError(
+                    f"--fields: unknown field {name!r}; fields are {sorted(FIELD_GROUPS)}")
         n = args.n if len(args.n) != 1 else args.n * max(d, 1)
         grid = Grid(args.coordinates, domain=(lo, hi), n=n if d else 1,
                     min=args.min, max=args.max)
@@ -319,9 +327,9 @@ def cg_main(argv=None) -> int:
             dens = args.density[0] if len(args.density) == 1 else list(args.density)
             res = evaluate_mercury(cg, path, fstat, dens, args.tmin, args.tmax, args.average)
         out = args.out or str(path.with_suffix(".stat"))
-        write_stat(out, res)
+        write_stat(out, res, names)
         if args.hdf5:
-            write_hdf5(args.hdf5, res)
+            write_hdf5(args.hdf5, res, None if args.fields is None else names)
         if not args.quiet:
             k = 1 if args.average else len(res)
             print(f"pydpm cg: {k} snapshot(s) on {grid!r} with {f!r} -> {out}")

@@ -275,6 +275,9 @@ FIELD_GROUPS = {
     "boundary_force_density": 64, "stress": 1 | 2 | 4 | 32 | 64, "pressure": 1 | 2 | 4 | 32 | 64,
     "interaction_force_density": 0,
 }
+# the gradients Fields holds with gradients=True (fields.py)
+_GRADIENT_FIELDS = ("density_gradient", "momentum_gradient", "momentum_flux_gradient",
+                    "contact_stress_gradient", "boundary_stress_gradient")
 # accumulator columns (AC_* in cg.pyx): name, first column, per-point shape, group
 _AC_LAYOUT = (("density", 0, (), 1), ("momentum", 1, (3,), 2), ("momentum_flux", 4, "sym", 4),
               ("number_density", 10, (), 8), ("volume_fraction", 11, (), 8),
@@ -552,6 +555,19 @@ class RuntimeCG:
             mask = np.asarray(mask, dtype=bool)
             if mask.ndim != 1:
                 raise ConfigurationError("mask must be a callable or an (n,) bool array")
+        if isinstance(fields, str):
+            fields = (fields,)
+        fields = tuple(fields)
+        for name in fields:
+            if name in _GRADIENT_FIELDS:
+                if not gradients:
+                    raise ConfigurationError(f"fields: {name!r} needs gradients=True")
+            elif not isinstance(name, str) or name not in FIELD_GROUPS:
+                raise ConfigurationError(
+                    f"fields: unknown field {name!r}; fields are {sorted(FIELD_GROUPS)}, "
+                    f"and with gradients=True {list(_GRADIENT_FIELDS)}")
+        if not fields:
+            raise ConfigurationError("fields must name at least one field")
         self.grid = grid
         self.function = make_function(function)
         self.every = every
