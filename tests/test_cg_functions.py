@@ -33,6 +33,26 @@ def test_averaged_directions_divide_by_length(f):
     assert abs(total - 2.5) < 2e-6 * (1 if f.ftype in (1, 3) else 10)
 
 
+@pytest.mark.parametrize("f", FUNCTIONS, ids=repr)
+def test_kernel_density_integrates_to_the_mass_1d(f):
+    """The compiled kernel's normalisation on a Z grid, to 1e-10: a grid spanning one particle's
+    support (ends a relative 1e-12 inside the cutoff, where each function jumps or has a kink)
+    with the particle on its middle node, integrated by Simpson's rule with panels meeting at
+    the nodes where the pieces meet (error ~ (h / c)^4; a 1e-6 error in a normalisation
+    constant fails this, while the trapezoid checks above only resolve 1e-5)."""
+    z0, m, N = 20.0, 2.5, 2000
+    c = f.cutoff * (1.0 - 1e-12)
+    lo, hi = np.zeros(3), np.array([2.0, 3.0, 40.0])
+    grid = cg.Grid("Z", domain=(lo, hi), n=2 * N + 1, min=z0 - c, max=z0 + c)
+    z = grid.axes[0]
+    assert z[N] == pytest.approx(z0, abs=1e-12)
+    x = np.array([[0.5, 1.0, z[N]]])
+    rho = cg.CG(grid, f).evaluate(x, np.zeros((1, 3)), np.array([m]), np.array([0.1])).density
+    h = z[1] - z[0]
+    simpson = h / 3.0 * (rho[0] + rho[-1] + 4.0 * rho[1:-1:2].sum() + 2.0 * rho[2:-1:2].sum())
+    assert simpson * 2.0 * 3.0 == pytest.approx(m, rel=1e-10)
+
+
 def test_gaussian_cutoff_and_std():
     g = cg.Gaussian(0.5)
     assert g.cutoff == pytest.approx(1.5)

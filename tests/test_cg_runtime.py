@@ -143,14 +143,11 @@ def test_results_do_not_depend_on_particle_order(settled):
     ref = rcg.evaluate(sim)
     perm = np.random.default_rng(0).permutation(sim.particles.n)
     sim.particles.reorder(perm)
-    # engine bug (see test_contacts_are_fresh_after_reorder): the recorded contacts keep the
-    # old order after a reorder; recompute them
-    sim.engine.recorded = False
+    # the recorded contacts follow the reorder (test_contacts_are_fresh_after_reorder)
     try:
         new = rcg.evaluate(sim)
     finally:
         sim.particles.reorder(np.argsort(perm))
-        sim.engine.recorded = False
     for name in ("density", "momentum", "contact_stress", "boundary_stress", "fabric",
                  "boundary_force_density"):
         a, b = ref.data[name], new.data[name]
