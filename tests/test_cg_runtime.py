@@ -190,6 +190,46 @@ def test_continuity_in_a_falling_column():
     assert np.abs(drho - mid).max() < 2e-3 * np.abs(mid).max()
 
 
+def test_continuity_over_a_step_at_round_off():
+    """Mass balance over one time step of a flowing system, exactly: rho(t + dt) - rho(t) =
+    -dt dJ/dz with J the mass flux of the step, sum m d_z/dt int_0^1 phi(z - z_i - s d_z) ds
+    along each particle's displacement d (velocity Verlet moves it on a straight line). J is
+    the contact-stress line integral of a pseudo-contact per particle (force m/dt along z,
+    branch d, from its old to its new centre): the CG's density and its line integrals and
+    their gradients agree to round-off, in a falling column with collisions."""
+    sim = column(n=48, seed=3)
+    sim.run(time=0.03, progress=False)          # falling and colliding
+    p = sim.particles
+    n, dt = p.n, sim.dt
+    x0 = p.position.copy()
+    sim.run(steps=1, progress=False)
+    x1 = p.position.copy()
+    d = x1 - x0
+    per = np.array([L, L, 0.0])
+    d[:, :2] -= per[:2] * np.round(d[:, :2] / per[:2])          # periodic x, y: the step
+    assert np.abs(d[:, 2]).max() > 0
+    grid = cg.Grid("Z", domain=((0, 0, -2e-3), (L, L, 0.03)), n=97)
+    c = cg.CG(grid, cg.Lucy(2e-3), gradients=True, periodic=(True, True, False))
+    zero, r = np.zeros((n, 3)), p.radius
+    rho0 = c.evaluate(x0, zero, p.mass, r).density
+    rho1 = c.evaluate(x1, zero, p.mass, r).density
+    f = np.zeros((n, 3))
+    f[:, 2] = p.mass / dt
+    both = np.concatenate([x0 + d, x0])                          # i: new centre, j: old
+    idx = np.arange(n)
+    res = c.evaluate(both, np.zeros((2 * n, 3)), np.zeros(2 * n), np.concatenate([r, r]),
+                     contacts=(idx, idx + n, f, x0 + 0.5 * d, d))
+    dJ = res.data["contact_stress_gradient"][:, 2, 2, 2]
+    rate = (rho1 - rho0) / dt
+    scale = np.abs(rate).max()
+    assert scale > 0
+    assert np.abs(rate + dJ).max() < 1e-10 * scale
+    # the flux of the step is the mid-step momentum to first order
+    J = res.contact_stress[:, 2, 2]
+    pm = c.evaluate(x0 + 0.5 * d, d / dt, p.mass, r).momentum[:, 2]
+    assert np.abs(J - pm).max() < 1e-3 * np.abs(pm).max()
+
+
 # ------------------------------------------------------------------------ the writer
 def test_runtime_writer_matches_array_cg_and_writes_files(tmp_path):
     sim = column(n=64, seed=1)
