@@ -71,7 +71,10 @@ class Fields:
         data = self.__dict__.get("data")
         if data is not None and name in data:
             return data[name]
-        raise AttributeError(name)
+        if name.startswith("_") or data is None:
+            raise AttributeError(name)
+        raise AttributeError(
+            f"Fields has no field {name!r}; fields are {sorted(set(data) | set(DERIVED))}")
 
     # ---- derived fields -------------------------------------------------------------
     @property
