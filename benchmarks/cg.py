@@ -1,4 +1,4 @@
-"""CG width against noise, resolution and cost on a synthetic settled column.
+"""CG width against noise, resolution and cost on a synthetic settled column and a real bed.
 
 Scene (synthetic, no engine): particles of diameter ~d (radius jitter +-10%) on a jittered simple
 cubic lattice, nx x ny x nz, resting on a flat wall at z = 0. Vertical neighbours touch; the
@@ -14,7 +14,17 @@ Measured for Lucy functions of cutoff c = (1 ... 6) d on a Z profile and an XYZ 
 * cost: CPU time (process_time, robust on a shared machine) of one evaluation on an XYZ grid of spacing d/2 (particles + contacts +
   wall contacts), and the time against the particle number at fixed c.
 
-Run: ``python benchmarks/cg.py`` (writes ``benchmarks/out/cg.png`` and prints a table).
+The same on a real packing (second row of the chart, where the shared peer scenes are
+found): the settled bed d1 of ``shared/peers/scenes`` (10^4 beads of 1 mm in a closed box, its
+linear law with friction, also on the walls; ``benchmarks/settle.py build``) after
+``BED_STEPS`` steps in pydpm (the stored state has no tangential history; the bed readjusts
+and comes to rest, kinetic energy ~1e-8 J), coarse-grained from the live state (particles,
+contacts, wall contacts) on a Z grid of spacing d/20: density noise in the bulk and the
+surface width (the surface: the 95 % point of z + r). Its sigma_zz is not lithostatic: the
+side walls' friction carries part of the weight (Janssen), shown against the weight above
+each height over the box's area; the CG boundary force density balances the difference.
+
+Run: ``python benchmarks/cg.py`` (writes ``benchmarks/out/cg.png`` and prints the tables).
 
 Runtime mode, ``python benchmarks/cg.py --runtime``: the cost of a :class:`pydpm.cg.RuntimeCG`
 (``average="time"``, evaluated every step: the compiled accumulation in the engine's step loop)
@@ -79,6 +89,26 @@ def column(nx=16, ny=16, nz=40, d=1e-3, seed=0):
             "walls": (k, fw, wp), "lo": lo, "hi": hi, "top": top}
 
 
+BED_STEPS = 3000
+
+
+def settled_bed(steps=BED_STEPS):
+    """The peers' settled bed d1 in pydpm (its box, law and time step) after ``steps`` steps,
+    or None if the shared scenes are not found."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    try:
+        import _peers
+        import _scenes
+        import settle
+        arr = _scenes.scene_to_pydpm_arrays(_peers.load_scene(_peers.make_scene("d1")))
+    except (FileNotFoundError, OSError, KeyError) as exc:
+        print(f"settled bed: skipped ({exc})")
+        return None
+    sim = settle.build(arr)
+    sim.run(steps=steps, progress=False)
+    return sim
+
+
 def evaluate(s, grid, f):
     c = cg.CG(grid, f)
     t0 = time.process_time()
@@ -115,7 +145,8 @@ def main():
     ratios = [1.0, 1.5, 2.0, 3.0, 4.0, 6.0]
     print(f"column: {n} particles, {len(s['contacts'][0])} contacts, "
           f"{len(s['walls'][0])} wall contacts, top {s['top'] / d:.2f} d")
-    fig, axs = plt.subplots(1, 5, figsize=(22, 4.2))
+    fig, axes = plt.subplots(2, 5, figsize=(22, 8.4))
+    axs = axes[0]
     rows = []
     for q in ratios:
         f = cg.Lucy(q * d)
@@ -166,11 +197,64 @@ def main():
     axs[4].plot(sizes, np.array(sizes) * times[-1] / sizes[-1], "k:", label="~ N")
     axs[4].set(xlabel="particles N", ylabel="CPU time (s)", title="cost vs particles")
     axs[4].legend(fontsize=7)
+    bed_row(axes[1], ratios, d)
     fig.tight_layout()
     out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "out")
     os.makedirs(out, exist_ok=True)
     fig.savefig(os.path.join(out, "cg.png"), dpi=110)
     print("wrote", os.path.join(out, "cg.png"))
+
+
+def bed_row(axs, ratios, d):
+    """The second row: noise and resolution on the settled bed (see the module docstring)."""
+    sim = settled_bed()
+    if sim is None:
+        for ax in axs:
+            ax.set_visible(False)
+        return
+    p = sim.particles
+    top = float(np.percentile(p.position[:, 2] + p.radius, 95))
+    lo, hi = np.asarray(sim.domain[0], float), np.asarray(sim.domain[1], float)
+    hi = hi.copy()
+    hi[2] = top + 6 * d
+    nb = sim.contacts()
+    print(f"settled bed d1: {p.n} particles, {int((nb['j'] >= 0).sum())} contacts, "
+          f"{int((nb['j'] < 0).sum())} wall contacts, surface {top / d:.2f} d, "
+          f"kinetic energy {p.kinetic_energy():.2e} J after {BED_STEPS} steps")
+    rows = []
+    for q in ratios:
+        grid = cg.Grid("Z", domain=(lo, hi), n=round((hi[2] - lo[2]) / (0.05 * d)) + 1)
+        res = cg.RuntimeCG(grid, cg.Lucy(q * d)).evaluate(sim)
+        nrho, _nsig, wsurf = noise_and_resolution(res, q * d, top)
+        rows.append((q, nrho, wsurf / d))
+        axs[0].plot(grid.axes[0] / d, res.density, label=f"c = {q:g} d")
+        axs[1].plot(grid.axes[0] / d, res.stress[:, 2, 2], label=f"c = {q:g} d")
+    z = grid.axes[0]
+    order = np.argsort(p.position[:, 2])
+    above = p.mass.sum() - np.concatenate([[0.0], np.cumsum(p.mass[order])])
+    area = (hi[0] - lo[0]) * (hi[1] - lo[1])
+    w = np.abs(sim.gravity[2]) * above[np.searchsorted(p.position[order, 2], z)] / area
+    axs[1].plot(z / d, w, "k--", label="weight above / area")
+    print(f"{'c/d':>5} {'noise rho':>10} {'surface/d':>10}   (settled bed)")
+    for r in rows:
+        print(f"{r[0]:5.1f} {r[1]:10.2e} {r[2]:10.2f}")
+    q = np.array([r[0] for r in rows])
+    axs[0].set(xlabel="z / d", ylabel="density (kg/m^3)",
+               title="settled bed d1 (closed box): Z profiles")
+    axs[0].legend(fontsize=7)
+    axs[1].set(xlabel="z / d", ylabel="sigma_zz (Pa)",
+               title="settled bed: sigma_zz (side walls carry part of the weight)")
+    axs[1].legend(fontsize=7)
+    axs[2].semilogy(q, [r[1] for r in rows], "o-", label="density noise")
+    ax2 = axs[2].twinx()
+    ax2.plot(q, [r[2] for r in rows], "k^--", label="surface 10-90% width")
+    ax2.set_ylabel("surface width / d")
+    axs[2].set(xlabel="cutoff c / d", ylabel="relative rms noise",
+               title="settled bed: noise vs resolution")
+    axs[2].legend(fontsize=7, loc="lower left")
+    ax2.legend(fontsize=7, loc="upper right")
+    for ax in axs[3:]:
+        ax.set_visible(False)
 
 
 LABELS = {"record": "before its time window (hook call only)",
