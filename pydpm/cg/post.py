@@ -13,13 +13,14 @@
       pydpm cg INPUT [--coordinates Z] [--n 100] [--function lucy] [--width W]
                      [--min ...] [--max ...] [--tmin T] [--tmax T] [--average]
                      [--periodic xy] [--density RHO] [--fstat FILE] [--out FILE.stat]
-                     [--hdf5 FILE.h5]
+                     [--hdf5 FILE.h5] [--fields NAME ...]
 
   ``INPUT`` is a pydpm trajectory (``.h5``/``.hdf5``) or a MercuryDPM ``.data`` file (its
   ``.fstat`` is found next to it unless ``--fstat`` names it). ``--width`` is the standard
   deviation for ``gaussian`` (cut off at 3 W) and the cutoff radius for ``lucy``,
   ``heaviside`` and ``linear`` (m). The domain is that of the first snapshot. Output: one block
-  per snapshot, or the time average with ``--average``.
+  per snapshot, or the time average with ``--average``; ``--fields`` picks the fields written
+(default ``pydpm.cg.stat.DEFAULT_FIELDS``).
 
 Particle-wall contacts (``j < 0``) are boundary contacts; particle pairs (``j >= 0``) contact
 stress. Sign convention: compression positive.
