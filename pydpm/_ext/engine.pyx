@@ -25,6 +25,11 @@ cdef extern from "pairsum.h":
         double f[3]
         double r[3]
         int i, j, cross, pad
+    # the rows a chunk of the threaded pass wrote into psum2 (listed once each)
+    ctypedef struct pydpm_touch:
+        unsigned char* mark
+        int* list
+        long n
 from pydpm._ext._vec cimport dot3, cross3, sub3, zero3, copy3, matvec3, matTvec3
 from pydpm._ext.laws cimport (contact_force, normal_force, NORMAL_LINEAR, NORMAL_NONE,
                               TANG_MINDLIN, TANG_NONE, TANG_SLIDING, P_KN, P_GN, P_KT, P_GT,
@@ -443,6 +448,8 @@ cdef class Engine:
     cdef double[:, ::1] psum, pdir
     cdef double[:, ::1] psum2               # threaded engines: rows a chunk does not own
     cdef int[::1] alist
+    cdef unsigned char[::1] pmark           # threaded pass: psum2 rows written (pydpm_touch)
+    cdef int[::1] plist                     # and their lists, (2, psum rows)
     cdef int psum_dz, psum_ok, psum_dirty, psum_w
     cdef public int psum_nd                 # pairs of the last sums listed for direct scatter
     cdef public long long psum_passes       # force passes that made pair sums (tests)
@@ -562,6 +569,8 @@ cdef class Engine:
         self.pdir = np.zeros((0, 11))
         self.psum2 = np.zeros((0, 10))
         self.alist = np.zeros(0, np.intc)
+        self.pmark = np.zeros(0, np.uint8)
+        self.plist = np.zeros(0, np.intc)
         self.psum_ok = 0
         self.psum_nd = 0
         self.psum_dirty = 0
@@ -2086,6 +2095,9 @@ cdef class Engine:
                                           self.psum2.shape[1] != self.psum_w):
                     # zero between passes (_psum_pass_split clears the rows it merges)
                     self.psum2 = np.zeros((self.psum.shape[0], self.psum_w))
+                if self.threads >= 1 and self.pmark.shape[0] < self.psum.shape[0]:
+                    self.pmark = np.zeros(self.psum.shape[0], np.uint8)
+                    self.plist = np.zeros(2 * self.psum.shape[0], np.intc)
                 if self.pdir.shape[0] < max(self.npairs, 1):
                     # rows are written only for the few pairs nearly perpendicular to the axis
                     self.pdir = np.empty((max(self.npairs, 1) + self.npairs // 4, 11))
@@ -2656,12 +2668,11 @@ cdef class Engine:
         # gather (f NULL)
         cdef int* alist = &self.alist[0]
         cdef long na
-        cdef long fr[2]
         if c.pcr != NULL:
             # the fast loop's compact records, in its segments
             c.nd = pydpm_psum_crec(self.npcs, self.pcs0, self.pcsn, c.pcr, c.x, c.psum_dz,
                                    c.pw == 18, c.psum_tol, c.psum, c.pdir, c.nd, 0, 0, 0,
-                                   c.psum, fr, c.psum + c.pw * self.n)
+                                   c.psum, NULL, c.psum + c.pw * self.n)
         else:
             na = pydpm_list_active(self.npairs, c.pact, alist)
             c.nd = pydpm_psum_light(na, alist, c.pi, c.pj, c.pfl, c.x, c.img, c.anyper,
@@ -2676,7 +2687,9 @@ cdef class Engine:
         # _psum_pass on threaded engines: the candidates in two fixed halves, scanned and
         # summed in parallel; chunk 0 owns the rows below h (the first particle of the second
         # half's pairs), chunk 1 the others; a row a chunk does not own goes to psum2 (the
-        # other chunk never writes it there), added to psum afterwards. The halves do not
+        # other chunk never writes it there) and onto the chunk's list, and the listed rows
+        # are added to psum afterwards (only those: a pair across a periodic face can put a
+        # row of one chunk far into the other's range). The halves do not
         # depend on the thread count, so neither do the sums (they differ from the serial
         # pass's at round-off: another order). Direct pairs: each half into pdir from its
         # first candidate, then moved together.
@@ -2684,12 +2697,13 @@ cdef class Engine:
         cdef int ch, w = c.pw
         cdef long na[2]
         cdef int nd[2]
-        cdef long fr[4]
+        cdef pydpm_touch tc[2]
         cdef int* alist = &self.alist[0]
         cdef double* ps = c.psum
         cdef double* ps2
         cdef int perz = 1 if self.per[c.psum_dz] else 0
-        if P < 2 or self.psum2.shape[0] < self.n or self.psum2.shape[1] != w:
+        if P < 2 or self.psum2.shape[0] < self.n or self.psum2.shape[1] != w or \
+                self.pmark.shape[0] < self.n:
             self._psum_pass(c, f)
             return
         if c.pcr != NULL and self.npcs != FAST_CHUNKS:
@@ -2699,6 +2713,10 @@ cdef class Engine:
         # P // 2: the first candidate of the fast threaded loop's chunk FAST_CHUNKS / 2
         K = (P * (FAST_CHUNKS // 2)) // FAST_CHUNKS
         hsplit = c.pi[K]
+        for ch in range(2):
+            tc[ch].mark = &self.pmark[0]
+            tc[ch].list = &self.plist[ch * self.pmark.shape[0]]
+            tc[ch].n = 0
         for ch in prange(2, nogil=True, num_threads=2 if nth >= 2 else 1, schedule="static",
                          chunksize=1):
             lo = 0 if ch == 0 else K
@@ -2709,7 +2727,7 @@ cdef class Engine:
                     FAST_CHUNKS // 2, self.pcs0 + ch * (FAST_CHUNKS // 2),
                     self.pcsn + ch * (FAST_CHUNKS // 2), c.pcr, c.x, c.psum_dz, w == 18,
                     c.psum_tol, ps, c.pdir + 11 * (c.nd if ch == 0 else lo), 0, 1,
-                    0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, fr + 2 * ch,
+                    0 if ch == 0 else hsplit, hsplit if ch == 0 else self.n, ps2, &tc[ch],
                     ps + w * (self.n + ch))
             else:
                 # the listed indices are relative to the chunk's first candidate, and so are
@@ -2720,13 +2738,13 @@ cdef class Engine:
                     c.img + 3 * lo if c.img != NULL else NULL, c.anyper, c.L[0], c.L[1],
                     c.L[2], c.psum_dz, w == 18, c.psum_tol, ps,
                     c.pdir + 11 * (c.nd if ch == 0 else lo), 0, 1, 0 if ch == 0 else hsplit,
-                    hsplit if ch == 0 else self.n, ps2, fr + 2 * ch, perz,
+                    hsplit if ch == 0 else self.n, ps2, &tc[ch], perz,
                     ps + w * (self.n + ch), c.le_f if c.le_on else -1, c.le_g, c.le_s)
         for ch in range(2):
-            for r0 in range(fr[2 * ch], fr[2 * ch + 1] + 1):
-                for m in range(w):
-                    ps[w * r0 + m] += ps2[w * r0 + m]
-                    ps2[w * r0 + m] = 0.0
+            for m in range(tc[ch].n):
+                r0 = tc[ch].list[m]
+                psum_merge_row(ps + w * r0, ps2 + w * r0, w)
+                self.pmark[r0] = 0
         if nd[1]:
             memmove(c.pdir + 11 * (c.nd + nd[0]), c.pdir + 11 * K, 11 * nd[1] * sizeof(double))
         c.nd = c.nd + nd[0] + nd[1]
@@ -3085,7 +3103,7 @@ cdef extern from *:
     int pydpm_psum_crec(int nseg, const long* s0, const long* sn,
                         const pydpm_crec* rec, const double* x, int dz, int fab, double tol,
                         double* psum, double* pdir, int nd, int split, long lo, long hi,
-                        double* psum2, long* fr, double* corr) noexcept nogil
+                        double* psum2, pydpm_touch* tc, double* corr) noexcept nogil
     int pydpm_psum_light(long na, const int* act, const int* pi, const int* pj,
                          const double* pfl, const double* x, const signed char* img,
                          int anyper, double L0, double L1, double L2, int dz, int fab,
@@ -3095,7 +3113,7 @@ cdef extern from *:
                                const double* pfl, const double* x, const signed char* img,
                                int anyper, double L0, double L1, double L2, int dz, int fab,
                                double tol, double* psum, double* pdir, int nd, int split,
-                               long lo, long hi, double* psum2, long* fr,
+                               long lo, long hi, double* psum2, pydpm_touch* tc,
                                int perz, double* corr, int lef, int leg,
                                double les) noexcept nogil
 
@@ -3138,6 +3156,14 @@ cdef inline void psum_force_column(Ctx* c, Py_ssize_t n, const double* f) noexce
         b[3] = b[3] - f[3 * k + 1]
         b[6] = b[6] - f[3 * k + 2]
         b += pw
+
+
+cdef inline void psum_merge_row(double* a, double* b, int w) noexcept nogil:
+    # a += b, b = 0 (a row of the threaded pass's second buffer)
+    cdef int m
+    for m in range(w):
+        a[m] += b[m]
+        b[m] = 0.0
 
 
 cdef inline void crec_put(pydpm_crec* e, Py_ssize_t i, Py_ssize_t j, double q0, double q1,

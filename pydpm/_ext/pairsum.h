@@ -113,7 +113,7 @@ static inline void pydpm_psum_fabric(double *__restrict bi, double *__restrict b
    that misses s T uniformly on the axis, so s T (T = f (x) r / r_dz, its columns dz f
    itself; only those for a pair listed in pdir) is added to corr (9 doubles), which the hook
    adds to every point. split (a threaded engine's chunk): the rows outside [lo, hi) go into
-   psum2 instead (no other chunk writes there), their least and largest index into fr.
+   psum2 instead (no other chunk writes there), each listed once in tc (pydpm_touch).
    Both return nd plus the pairs listed. */
 
 /* the passes in an x86-64-v4 (AVX-512) and a v3 (AVX2 + FMA) version beside the baseline,
@@ -211,13 +211,31 @@ static inline __attribute__((always_inline)) void pydpm_share6_take(double *__re
     }
 }
 
+/* The rows a chunk of a split pass wrote into psum2: mark[r] set and r in list[0 .. n-1]
+   (the two chunks write disjoint rows, so they may share mark; the merge clears it) */
+typedef struct {
+    unsigned char *mark;
+    int *list;
+    long n;
+} pydpm_touch;
+
 /* the state of a pass: i's share, the row it belongs to, the rows outside the chunk */
 typedef struct {
     pydpm_share6 h;
     long ci;
-    long fmin, fmax;
+    pydpm_touch *tc;
     int nd;
 } pydpm_pass;
+
+/* row r of psum2 is written: list it once */
+static inline __attribute__((always_inline)) void pydpm_pass_mark(pydpm_pass *s, const long r)
+{
+    pydpm_touch *t = s->tc;
+    if (!t->mark[r]) {
+        t->mark[r] = 1;
+        t->list[t->n++] = (int)r;
+    }
+}
 
 /* take the share off its row (into psum2 outside [lo, hi)) */
 static inline __attribute__((always_inline)) void pydpm_pass_take(
@@ -228,10 +246,8 @@ static inline __attribute__((always_inline)) void pydpm_pass_take(
     if (ci < 0)
         return;
     const int fo = split && (ci < lo || ci >= hi);
-    if (fo) {
-        s->fmin = ci < s->fmin ? ci : s->fmin;
-        s->fmax = ci > s->fmax ? ci : s->fmax;
-    }
+    if (fo)
+        pydpm_pass_mark(s, ci);
     pydpm_share6_take((fo ? psum2 : psum) + pw * ci, dz, &s->h);
 }
 
@@ -252,15 +268,13 @@ static inline __attribute__((always_inline)) void pydpm_pass_pair(
     double *bj = psum + pw * j;
     if (split && (j < lo || j >= hi)) {
         bj = psum2 + pw * j;
-        s->fmin = j < s->fmin ? j : s->fmin;
-        s->fmax = j > s->fmax ? j : s->fmax;
+        pydpm_pass_mark(s, j);
     }
     if (fab) {
         double *bi = psum + pw * i;
         if (split && (i < lo || i >= hi)) {
             bi = psum2 + pw * i;
-            s->fmin = i < s->fmin ? i : s->fmin;
-            s->fmax = i > s->fmax ? i : s->fmax;
+            pydpm_pass_mark(s, i);
         }
         pydpm_psum_fabric(bi, bj, r0, r1, r2);
     }
@@ -290,27 +304,24 @@ static inline __attribute__((always_inline)) void pydpm_pass_pair(
     pydpm_share6_add(&s->h, bj, dz, f0, f1, f2, u0, u1);
 }
 
-/* a pass's state at its start (no share yet; the rows outside the chunk so far in fr) */
+/* a pass's state at its start (no share yet; the rows outside the chunk listed in tc) */
 static inline __attribute__((always_inline)) pydpm_pass pydpm_pass_start(const int dz, int nd,
-                                                                         const long *fr)
+                                                                         pydpm_touch *tc)
 {
     pydpm_pass s;
     s.ci = -1;
-    s.fmin = fr[0];
-    s.fmax = fr[1];
+    s.tc = tc;
     s.nd = nd;
     pydpm_share6_zero(&s.h, dz);
     return s;
 }
 
-/* the last share off its row; the rows outside the chunk into fr; returns nd */
+/* the last share off its row; returns nd */
 static inline __attribute__((always_inline)) int pydpm_pass_finish(
     pydpm_pass *s, const int dz, const int fab, const int split, long lo, long hi,
-    double *__restrict psum, double *__restrict psum2, long *fr)
+    double *__restrict psum, double *__restrict psum2)
 {
     pydpm_pass_take(s, dz, fab ? 18 : 10, split, lo, hi, psum, psum2);
-    fr[0] = s->fmin;
-    fr[1] = s->fmax;
     return s->nd;
 }
 
@@ -319,10 +330,10 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
     const double *__restrict pfl, const double *__restrict x,
     const signed char *__restrict img, int anyper, double L0, double L1, double L2,
     const int dz, const int fab, double tol, double *__restrict psum, double *__restrict pdir,
-    int nd, const int split, long lo, long hi, double *__restrict psum2, long *fr, int perz,
+    int nd, const int split, long lo, long hi, double *__restrict psum2, pydpm_touch *tc, int perz,
     double *__restrict corr, int lef, int leg, double les)
 {
-    pydpm_pass s = pydpm_pass_start(dz, nd, fr);
+    pydpm_pass s = pydpm_pass_start(dz, nd, tc);
     for (long a = 0; a < na; a++) {
         const long k = act[a], i = pi[k], j = pj[k];
         const double *xi = x + 3 * i, *xj = x + 3 * j, *f = pfl + 3 * k;
@@ -356,7 +367,7 @@ static inline __attribute__((always_inline)) int pydpm_psum_light_dz(
         pydpm_pass_pair(&s, i, j, f[0], f[1], f[2], r0, r1, r2, cross, xi[dz], dz, fab, tol,
                         psum, pdir, split, lo, hi, psum2, corr);
     }
-    return pydpm_pass_finish(&s, dz, fab, split, lo, hi, psum, psum2, fr);
+    return pydpm_pass_finish(&s, dz, fab, split, lo, hi, psum, psum2);
 }
 
 /* the same over compact records: nseg segments, rec + s0[g] .. + s0[g] + sn[g], in order */
@@ -364,9 +375,9 @@ static inline __attribute__((always_inline)) int pydpm_psum_crec_dz(
     int nseg, const long *s0, const long *sn, const pydpm_crec *__restrict rec,
     const double *__restrict x, const int dz, const int fab, double tol,
     double *__restrict psum, double *__restrict pdir, int nd, const int split, long lo,
-    long hi, double *__restrict psum2, long *fr, double *__restrict corr)
+    long hi, double *__restrict psum2, pydpm_touch *tc, double *__restrict corr)
 {
-    pydpm_pass s = pydpm_pass_start(dz, nd, fr);
+    pydpm_pass s = pydpm_pass_start(dz, nd, tc);
     for (int g = 0; g < nseg; g++) {
         const pydpm_crec *e = rec + s0[g], *end = e + sn[g];
         for (; e < end; e++) {
@@ -376,7 +387,7 @@ static inline __attribute__((always_inline)) int pydpm_psum_crec_dz(
                             psum2, corr);
         }
     }
-    return pydpm_pass_finish(&s, dz, fab, split, lo, hi, psum, psum2, fr);
+    return pydpm_pass_finish(&s, dz, fab, split, lo, hi, psum, psum2);
 }
 
 /* The candidates k < P with pact[k] set, in order, into alist; returns their number (without
@@ -400,22 +411,20 @@ static inline long pydpm_list_active(long P, const unsigned char *__restrict pac
            : (fab ? PYDPM_PASS_DZ(CALL, 1, 0) : PYDPM_PASS_DZ(CALL, 0, 0)))
 
 /* One chunk of the threaded engines' pass (Engine._psum_pass_split, split): the same sums,
-   with the rows outside [lo, hi) into psum2 (fr: their least and largest index, fr[1] < fr[0]
-   if none); without split the serial pass (pydpm_psum_light). The axis, the fabric flag and
+   with the rows outside [lo, hi) into psum2 (listed in tc); without split the serial pass
+   (pydpm_psum_light; tc unused). The axis, the fabric flag and
    split are constants in each copy of pydpm_psum_light_dz. */
 PYDPM_PASS_CLONES
 static int pydpm_psum_light_split(long na, const int *act, const int *pi, const int *pj,
                                   const double *pfl, const double *x, const signed char *img,
                                   int anyper, double L0, double L1, double L2, int dz, int fab,
                                   double tol, double *psum, double *pdir, int nd, int split,
-                                  long lo, long hi, double *psum2, long *fr, int perz,
+                                  long lo, long hi, double *psum2, pydpm_touch *tc, int perz,
                                   double *corr, int lef, int leg, double les)
 {
-    fr[0] = 0x7fffffffL;
-    fr[1] = -1;
 #define PYDPM_PSL(DZ, FAB, S) pydpm_psum_light_dz(na, act, pi, pj, pfl, x, img, anyper, L0, L1, \
                                                   L2, DZ, FAB, tol, psum, pdir, nd, S, lo, hi, \
-                                                  psum2, fr, perz, corr, lef, leg, les)
+                                                  psum2, tc, perz, corr, lef, leg, les)
     return PYDPM_PASS_COPY(PYDPM_PSL);
 #undef PYDPM_PSL
 }
@@ -427,9 +436,8 @@ static int pydpm_psum_light(long na, const int *act, const int *pi, const int *p
                             double tol, double *psum, double *pdir, int nd, int perz,
                             double *corr, int lef, int leg, double les)
 {
-    long fr[2];
     return pydpm_psum_light_split(na, act, pi, pj, pfl, x, img, anyper, L0, L1, L2, dz, fab, tol,
-                                  psum, pdir, nd, 0, 0, 0, psum, fr, perz, corr, lef, leg, les);
+                                  psum, pdir, nd, 0, 0, 0, psum, NULL, perz, corr, lef, leg, les);
 }
 
 /* The pass over compact records (split as in pydpm_psum_light_split; serial: split 0) */
@@ -437,13 +445,11 @@ PYDPM_PASS_CLONES
 static int pydpm_psum_crec(int nseg, const long *s0, const long *sn, const void *rec,
                            const double *x, int dz, int fab, double tol, double *psum,
                            double *pdir, int nd, int split, long lo, long hi, double *psum2,
-                           long *fr, double *corr)
+                           pydpm_touch *tc, double *corr)
 {
     const pydpm_crec *r = (const pydpm_crec *)rec;
-    fr[0] = 0x7fffffffL;
-    fr[1] = -1;
 #define PYDPM_PSC(DZ, FAB, S) pydpm_psum_crec_dz(nseg, s0, sn, r, x, DZ, FAB, tol, psum, pdir, \
-                                                 nd, S, lo, hi, psum2, fr, corr)
+                                                 nd, S, lo, hi, psum2, tc, corr)
     return PYDPM_PASS_COPY(PYDPM_PSC);
 #undef PYDPM_PSC
 }
