@@ -38,6 +38,13 @@ same on the scene with Hertz contacts and Mindlin friction (the engine's generic
 step about 2.5 times as long), ``docs/charts/cg_runtime_hertz.png``. With ``--threads N`` on N
 engine threads, wall time (``docs/charts/cg_runtime_threadsN.png``, or ``_hertz_threadsN``).
 
+Monolayer mode, ``python benchmarks/cg.py --monolayer``: runtime CG (Lucy, density, velocity,
+kinetic and contact stress, every step) on 100 x 100 beads of 1 mm in one layer on a plane
+base (a slightly compressed square lattice, periodic in x and y): every pair is nearly
+perpendicular to the Z grid (100 points over the 10 mm domain, cutoff 2 mm: ~40 points in
+each particle's reach), the case of the engine's direct list; blocks with and without CG
+alternate, and the hook's own CPU time per evaluation is printed.
+
 Kernel mode, ``python benchmarks/cg.py --kernel``: one compiled accumulation of the particle
 part alone (Lucy, density/velocity/kinetic stress, Z grid of 100 points) on the benchmark
 scene's state, repeated in one process with the AVX-512 forms on and off
@@ -380,9 +387,56 @@ def kernel(rounds=40, reps=20):
               f"median {1e6 * float(np.median(res[wide])):7.1f} us per accumulation")
 
 
+def monolayer(m=100, rounds=5, steps=50):
+    """Monolayer mode (see the module docstring)."""
+    import pydpm
+    from pydpm import laws
+    from pydpm.cg import runtime as rt
+    r = 1e-3
+    species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
+                                  tangential=laws.SlidingFriction())
+    g = species.add("g", density=2500.0)
+    species["g", "g"] = laws.LinearViscoelastic.from_collision(
+        tc=5e-4, e=0.5, mass=g.mass(r)) | {"mu": 0.5}
+    L = m * 2 * r * 0.99
+    sim = pydpm.Simulation(species, domain=((0, 0, 0), (L, L, 0.01)),
+                           periodic=(True, True, False), seed=0)
+    sim.add_wall(pydpm.InfinitePlane((0, 0, 1), (0, 0, 0), species="g"))
+    gx = (np.arange(m) + 0.5) * L / m
+    X, Y = np.meshgrid(gx, gx, indexing="ij")
+    pos = np.c_[X.ravel(), Y.ravel(), np.full(m * m, r * 0.999)]
+    pos[:, :2] += np.random.default_rng(0).uniform(-0.02 * r, 0.02 * r, (m * m, 2))
+    sim.particles.add_many(pos, np.full(len(pos), r), species="g")
+    sim.run(steps=50, progress=False)
+    w = cg.RuntimeCG(cg.Grid("Z", domain=sim.domain, n=100), cg.Lucy(2 * r),
+                     average="time", fields=rt.BENCH_FIELDS)
+    ratios, hooks = [], []
+    for _ in range(rounds):
+        t0 = time.process_time()
+        sim.run(steps=steps, progress=False)
+        a = (time.process_time() - t0) / steps
+        sim.writers.append(w)
+        sim.run(steps=1, progress=False)
+        s0, c0 = w.compiled.seconds, w.count
+        t0 = time.process_time()
+        sim.run(steps=steps, progress=False)
+        b = (time.process_time() - t0) / steps
+        hooks.append((w.compiled.seconds - s0) / (w.count - c0))
+        sim.writers.remove(w)
+        ratios.append(b / a - 1)
+    print(f"monolayer: {sim.particles.n} particles, Z grid of 100 points over 10 mm, Lucy "
+          f"cutoff 2 mm, contact stress every step; pairs in the direct list "
+          f"{sim.engine.psum_nd}")
+    print(f"  hook {1e3 * np.median(hooks):.3f} ms per evaluation (median of {rounds}); "
+          f"step +{100 * np.median(ratios):.1f} % (median; blocks of {steps} steps with and "
+          f"without CG alternating)")
+
+
 if __name__ == "__main__":
     if "--kernel" in sys.argv[1:]:
         kernel()
+    elif "--monolayer" in sys.argv[1:]:
+        monolayer()
     elif "--runtime-chart" in sys.argv[1:]:
         runtime_chart(sys.argv[sys.argv.index("--runtime-chart") + 1])
     elif "--runtime" in sys.argv[1:]:
