@@ -1503,37 +1503,56 @@ cdef extern from *:
         return 0;
     }
 
-    /* A contact nearly perpendicular to the grid axis (Lucy, |z_a - z_b| < tol c) by the
-       midpoint rule with its second-order term, int_0^1 phi = phi(u) + L^2/24 phi''(u) (u the
-       midpoint, L = z_a - z_b), as moments of the bucket of u (the particles' keys, t = u -
-       z_bucket): row key of Mp (CG_PW doubles) += T[m] t^q at 9 q + m (q < 5) and L^2/24 T[m]
-       t^q at CG_PW2 + 9 q + m (q < 3, phi'' of degree 2). One pair costs the same on any
-       grid, instead of a weight and 9 updates per grid point in its reach (a monolayer on a
-       fine grid: every pair). Returns 2 if the key is out of range (as cg_poly_key). */
+    /* The contacts nearly perpendicular to the grid axis (Lucy; the engine's direct list, 11
+       doubles each: z_a, z_b and f (x) r) with |z_a - z_b| < ctol, by the midpoint rule with its
+       second-order term, int_0^1 phi = phi(u) + L^2/24 phi''(u) (u the midpoint, L = z_a -
+       z_b), as moments of the bucket of u (the particles' keys, t = u - z_bucket): row key of Mp
+       (CG_PW doubles) += T[m] t^q at 9 q + m (q < 5) and L^2/24 T[m] t^q at CG_PW2 + 9 q + m
+       (q < 3, phi'' of degree 2), in 8 + 1 lanes. A pair costs the same on any grid, instead of
+       a weight and 9 updates per grid point in its reach (a monolayer on a fine grid: every
+       pair). The others are left to the caller. Returns 2 if a key is out of range (as
+       cg_poly_key), else 0. */
     #define CG_PW 72
     #define CG_PW2 45
-    static int cg_pdir_moments(double za, double zb, const double *__restrict T, double gmin,
+    CG_CLONES
+    static int cg_pdir_moments(int nd, const double *__restrict pdir, double ctol, double gmin,
                                double gh, double ih, int G, double c, int A1,
                                double *__restrict Mp, unsigned char *__restrict usedp)
     {
         const double cih = c * ih;
         const int ci = (int)cih;
         const double cf = cih - ci, tb = G + ci + 4.0;
-        const double u = 0.5 * (za + zb), qz = (za - zb) * (za - zb) / 24.0;
-        int key;
-        double t;
-        if (ci + 2 > A1 || cg_poly_key(u, gmin, gh, ih, G, ci, cf, tb, A1, &key, &t))
+        if (ci + 2 > A1)
             return 2;
-        usedp[key] = 1;
-        double *__restrict row = Mp + (Py_ssize_t)key * CG_PW;
-        const double tp[5] = {1.0, t, t * t, t * t * t, (t * t) * (t * t)};
-        for (int q = 0; q < 5; q++)
-            for (int m = 0; m < 9; m++)
-                row[9 * q + m] += tp[q] * T[m];
-        for (int q = 0; q < 3; q++) {
-            const double a = qz * tp[q];
-            for (int m = 0; m < 9; m++)
-                row[CG_PW2 + 9 * q + m] += a * T[m];
+        for (int q = 0; q < nd; q++) {
+            const double *e = pdir + 11 * (Py_ssize_t)q, za = e[0], zb = e[1];
+            if (!(fabs(za - zb) < ctol))
+                continue;
+            const double u = 0.5 * (za + zb), qz = (za - zb) * (za - zb) / 24.0;
+            int key;
+            double t;
+            if (cg_poly_key(u, gmin, gh, ih, G, ci, cf, tb, A1, &key, &t))
+                return 2;
+            usedp[key] = 1;
+            double *__restrict row = Mp + (Py_ssize_t)key * CG_PW;
+            const double *T = e + 2;
+            const cg_v8 T8 = cg_ld8(T);
+            const double t2 = t * t;
+            const double tp[5] = {1.0, t, t2, t2 * t, t2 * t2};
+            for (int k = 0; k < 5; k++) {
+                const double a = tp[k];
+                const cg_v8 A = {a, a, a, a, a, a, a, a};
+                double *y = row + 9 * k;
+                cg_st8(y, cg_ld8(y) + A * T8);
+                y[8] += a * T[8];
+            }
+            for (int k = 0; k < 3; k++) {
+                const double a = qz * tp[k];
+                const cg_v8 A = {a, a, a, a, a, a, a, a};
+                double *y = row + CG_PW2 + 9 * k;
+                cg_st8(y, cg_ld8(y) + A * T8);
+                y[8] += a * T[8];
+            }
         }
         return 0;
     }
@@ -2605,7 +2624,7 @@ cdef extern from *:
 cdef extern from * nogil:
     int CG_PW
     int CG_PW2
-    int cg_pdir_moments(double za, double zb, const double* T, double gmin, double gh,
+    int cg_pdir_moments(int nd, const double* pdir, double ctol, double gmin, double gh,
                         double ih, int G, double c, int A1, double* Mp, unsigned char* usedp)
     void cg_outer_add(double* row, const double* tp, int nq, const double* v, int nv)
     void cg_outer_add10(double* row, const double* tp, int nq, const double* v)
@@ -2896,7 +2915,7 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     # sums: the engine's per-particle pair sums (cg_hook.pxd CG_REC_PSUM) instead of pair records
     cdef bint sums = vw.psum != NULL
     cdef bint fab = (gr & GR_FABRIC) != 0, cst = (gr & GR_CONTACT) != 0 and (P > 0 or sums)
-    cdef bint bnd = (gr & GR_BOUNDARY) != 0 and Q > 0, psi
+    cdef bint bnd = (gr & GR_BOUNDARY) != 0 and Q > 0, psi, pmid
     cdef bint poly = ft != GAUSS
     cdef int A1 = s.A1, mw = s.mw, lo, hi, key
     cdef double tp[6]
@@ -2941,18 +2960,18 @@ cdef int accumulate_body(AccState* s, const CGView* vw) noexcept nogil:
     if sums and cst:
         # ---- the pair sums were made by the engine's pair loop: only the pairs nearly
         # perpendicular to the grid axis are left, their line integrals scattered directly
+        pmid = ft == LUCY and s.Mp != NULL
+        if pmid:
+            # |z_a - z_b| < tol c (Lucy): the midpoint rule with its second-order term,
+            # int_0^1 phi = phi(u_m) + L^2/24 phi''(u_m) + O(L^3 phi''') (Lucy is C^2:
+            # relative error below 1e-11 for tol = 1e-4), as moments of u's bucket
+            if cg_pdir_moments(vw.nd, vw.pdir, ctol, gmin, gh, ih, G, c, A1, s.Mp, s.usedp):
+                s.error = 2
+                return 0
         for q in range(vw.nd):
             za = vw.pdir[11 * q]
             zb = vw.pdir[11 * q + 1]
-            if ft == LUCY and fabs(za - zb) < ctol and s.Mp != NULL:
-                # |z_a - z_b| < tol c: the midpoint rule with its second-order term,
-                # int_0^1 phi = phi(u_m) + L^2/24 phi''(u_m) + O(L^3 phi''') (Lucy is C^2:
-                # relative error below 1e-11 for tol = 1e-4), as moments of u's bucket
-                if cg_pdir_moments(za, zb, vw.pdir + 11 * q + 2, gmin, gh, ih, G, c, A1,
-                                   s.Mp, s.usedp):
-                    s.error = 2
-                    return 0
-            else:
+            if not (pmid and fabs(za - zb) < ctol):
                 line_item(1, &za, &zb, vw.pdir + 11 * q + 2, AC_CS, 0, ft, c, w, norm, s.pc,
                           &s.gmin, &s.gh, &s.G, dstride, W, NULL, False)
         # the pairs across the period of a periodic axis (pairsum.h): s T on every point of
