@@ -390,14 +390,9 @@ def kernel(rounds=40, reps=20):
 def monolayer(m=100, rounds=5, steps=50):
     """Monolayer mode (see the module docstring)."""
     import pydpm
-    from pydpm import laws
     from pydpm.cg import runtime as rt
     r = 1e-3
-    species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
-                                  tangential=laws.SlidingFriction())
-    g = species.add("g", density=2500.0)
-    species["g", "g"] = laws.LinearViscoelastic.from_collision(
-        tc=5e-4, e=0.5, mass=g.mass(r)) | {"mu": 0.5}
+    species = rt.benchmark_species("linear", r)    # the runtime benchmark's beads and law
     L = m * 2 * r * 0.99
     sim = pydpm.Simulation(species, domain=((0, 0, 0), (L, L, 0.01)),
                            periodic=(True, True, False), seed=0)

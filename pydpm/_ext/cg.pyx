@@ -1503,6 +1503,19 @@ cdef extern from *:
         return 0;
     }
 
+    /* The moment row (of width mw in M) of the bucket of z, marked used, and t = z - z_bucket;
+       NULL if z is NaN or a bucket offset is out of range (cg_poly_key) */
+    static inline __attribute__((always_inline)) double *cg_poly_row(
+        double z, double gmin, double gh, double ih, int G, int ci, double cf, double tb, int A1,
+        unsigned char *__restrict used, double *__restrict M, int mw, double *tt)
+    {
+        int key;
+        if (cg_poly_key(z, gmin, gh, ih, G, ci, cf, tb, A1, &key, tt))
+            return NULL;
+        used[key] = 1;
+        return M + (Py_ssize_t)key * mw;
+    }
+
     /* The contacts nearly perpendicular to the grid axis (Lucy; the engine's direct list, 11
        doubles each: z_a, z_b and f (x) r) with |z_a - z_b| < ctol, by the midpoint rule with its
        second-order term, int_0^1 phi = phi(u) + L^2/24 phi''(u) (u the midpoint, L = z_a -
@@ -1529,12 +1542,11 @@ cdef extern from *:
             if (!(fabs(za - zb) < ctol))
                 continue;
             const double u = 0.5 * (za + zb), qz = (za - zb) * (za - zb) / 24.0;
-            int key;
             double t;
-            if (cg_poly_key(u, gmin, gh, ih, G, ci, cf, tb, A1, &key, &t))
+            double *__restrict row = cg_poly_row(u, gmin, gh, ih, G, ci, cf, tb, A1, usedp, Mp,
+                                                 CG_PW, &t);
+            if (row == NULL)
                 return 2;
-            usedp[key] = 1;
-            double *__restrict row = Mp + (Py_ssize_t)key * CG_PW;
             const double *T = e + 2;
             const cg_v8 T8 = cg_ld8(T);
             const double t2 = t * t;
@@ -1970,12 +1982,11 @@ cdef extern from *:
         for (int k = 0; k < n; k++) {
             const double z = x[3 * k + dz], mk = mass[k];
             const double v0 = v[3 * k], v1 = v[3 * k + 1], v2 = v[3 * k + 2];
-            int key;
             double tt;
-            if (cg_poly_key(z, gmin, gh, ih, G, ci, cf, tb, A1, &key, &tt))
+            double *__restrict row = cg_poly_row(z, gmin, gh, ih, G, ci, cf, tb, A1, used, M, mw,
+                                                 &tt);
+            if (row == NULL)
                 return 2;
-            used[key] = 1;
-            double *__restrict row = M + (Py_ssize_t)key * mw;
             double tp[6];
             tp[0] = 1.0;
             tp[1] = tt;

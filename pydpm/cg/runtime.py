@@ -857,16 +857,13 @@ class RuntimeCG:
         return f"RuntimeCG({self.grid!r}, {self.function!r}, {trig})"
 
 
-def benchmark_scene(n=10_000, seed=0, settle_steps=100, law="linear"):
-    """The benchmark scene: ``n`` beads (r = 1 mm) on a slightly compressed lattice, 20 x 20 per
-    layer, on a plane base in a box periodic in x and y, after ``settle_steps`` steps (about 3
-    contacts per particle). ``law``: "linear" (linear spring-dashpot and sliding friction, the
-    engine's fast pair loop) or "hertz" (Hertz and Mindlin friction, E = 10 MPa: its generic
-    loop)."""
+def benchmark_species(law="linear", r=1e-3):
+    """The benchmark scenes' species "g" (density 2500 kg/m^3): ``law`` "linear" (linear
+    spring-dashpot, t_c = 0.5 ms and e = 0.5 for beads of radius ``r``, sliding friction mu =
+    0.5: the engine's fast pair loop) or "hertz" (Hertz with E = 10 MPa, Mindlin friction)."""
     import pydpm
     from pydpm import laws
 
-    r = 1e-3
     if law == "linear":
         species = pydpm.SpeciesMatrix(normal=laws.LinearViscoelastic(),
                                       tangential=laws.SlidingFriction())
@@ -881,6 +878,19 @@ def benchmark_scene(n=10_000, seed=0, settle_steps=100, law="linear"):
                              "mu": 0.5}
     else:
         raise ValueError(f"law must be 'linear' or 'hertz', not {law!r}")
+    return species
+
+
+def benchmark_scene(n=10_000, seed=0, settle_steps=100, law="linear"):
+    """The benchmark scene: ``n`` beads (r = 1 mm) on a slightly compressed lattice, 20 x 20 per
+    layer, on a plane base in a box periodic in x and y, after ``settle_steps`` steps (about 3
+    contacts per particle). ``law``: "linear" (linear spring-dashpot and sliding friction, the
+    engine's fast pair loop) or "hertz" (Hertz and Mindlin friction, E = 10 MPa: its generic
+    loop)."""
+    import pydpm
+
+    r = 1e-3
+    species = benchmark_species(law, r)
     m = 20
     Lx = m * 2 * r * 0.99
     nz = -(-n // (m * m))
