@@ -356,7 +356,7 @@ def test_runtime_selection_and_validation():
     all_ = cg.RuntimeCG(grid, cg.Lucy(2e-3), species="g")
     f_low, f_all = low.evaluate(sim), all_.evaluate(sim)
     assert f_low.meta["selected"] < f_all.meta["selected"] == sim.particles.n
-    with pytest.raises(AttributeError, match="no field 'densty'; fields are"):
+    with pytest.raises(AttributeError, match="unknown field 'densty'; fields are"):
         _ = f_low.densty
     with pytest.raises(ConfigurationError):
         cg.RuntimeCG(grid, cg.Lucy(2e-3), every=0.1, every_steps=2)

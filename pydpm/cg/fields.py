@@ -73,8 +73,10 @@ class Fields:
             return data[name]
         if name.startswith("_") or data is None:
             raise AttributeError(name)
-        raise AttributeError(
-            f"Fields has no field {name!r}; fields are {sorted(set(data) | set(DERIVED))}")
+        raise AttributeError(self._unknown(name))
+
+    def _unknown(self, name):
+        return f"unknown field {name!r}; fields are {sorted(set(self.data) | set(DERIVED))}"
 
     # ---- derived fields -------------------------------------------------------------
     @property
@@ -156,8 +158,7 @@ class Fields:
             return self.data[name]
         if name in DERIVED:
             return getattr(self, name)
-        raise ConfigurationError(
-            f"unknown field {name!r}; fields are {sorted(set(self.data) | set(DERIVED))}")
+        raise ConfigurationError(self._unknown(name))
 
     def __repr__(self):
         return f"Fields({self.grid!r}, time={self.time}, fields={sorted(self.data)})"

@@ -19,8 +19,8 @@
   ``.fstat`` is found next to it unless ``--fstat`` names it). ``--width`` is the standard
   deviation for ``gaussian`` (cut off at 3 W) and the cutoff radius for ``lucy``,
   ``heaviside`` and ``linear`` (m). The domain is that of the first snapshot. Output: one block
-  per snapshot, or the time average with ``--average``; ``--fields`` picks the fields written
-(default ``pydpm.cg.stat.DEFAULT_FIELDS``).
+  per snapshot, or the time average with ``--average``; ``--fields`` picks the fields
+  written (default ``pydpm.cg.stat.DEFAULT_FIELDS``).
 
 Particle-wall contacts (``j < 0``) are boundary contacts; particle pairs (``j >= 0``) contact
 stress. Sign convention: compression positive.
@@ -300,12 +300,9 @@ def cg_main(argv=None) -> int:
         width = args.width if args.width is not None else 2.0 * rmax
         f = FUNCTIONS[args.function](width)
         d = len(COORDINATES[args.coordinates])
-        from .runtime import FIELD_GROUPS
-        names = DEFAULT_FIELDS if args.fields is None else tuple(args.fields)
-        for name in names:
-            if name not in FIELD_GROUPS:
-                raise ConfigurationError(
-                    f"--fields: unknown field {name!r}; fields are {sorted(FIELD_GROUPS)}")
+        from .runtime import check_fields
+        names = DEFAULT_FIELDS if args.fields is None else check_fields(args.fields,
+                                                                        option="--fields")
         n = args.n if len(args.n) != 1 else args.n * max(d, 1)
         grid = Grid(args.coordinates, domain=(lo, hi), n=n if d else 1,
                     min=args.min, max=args.max)

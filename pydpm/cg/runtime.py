@@ -287,6 +287,23 @@ _AC_LAYOUT = (("density", 0, (), 1), ("momentum", 1, (3,), 2), ("momentum_flux",
 _SYM = np.array([0, 1, 2, 1, 3, 4, 2, 4, 5])
 
 
+def check_fields(fields, gradients=False, option="fields"):
+    """``fields`` (a name or names) as a tuple, each a field a Fields can give (gradients:
+    their names also with ``gradients``); a ConfigurationError naming ``option`` otherwise."""
+    fields = (fields,) if isinstance(fields, str) else tuple(fields)
+    for name in fields:
+        if name in _GRADIENT_FIELDS:
+            if not gradients:
+                raise ConfigurationError(f"{option}: {name!r} needs gradients=True")
+        elif not isinstance(name, str) or name not in FIELD_GROUPS:
+            raise ConfigurationError(
+                f"{option}: unknown field {name!r}; fields are {sorted(FIELD_GROUPS)}, "
+                f"and with gradients=True {list(_GRADIENT_FIELDS)}")
+    if not fields:
+        raise ConfigurationError(f"{option} must name at least one field")
+    return fields
+
+
 def groups_for(fields, contacts=True):
     """Group flags of the accumulator for the field names ``fields`` (unknown names: all)."""
     g = 0
@@ -555,19 +572,7 @@ class RuntimeCG:
             mask = np.asarray(mask, dtype=bool)
             if mask.ndim != 1:
                 raise ConfigurationError("mask must be a callable or an (n,) bool array")
-        if isinstance(fields, str):
-            fields = (fields,)
-        fields = tuple(fields)
-        for name in fields:
-            if name in _GRADIENT_FIELDS:
-                if not gradients:
-                    raise ConfigurationError(f"fields: {name!r} needs gradients=True")
-            elif not isinstance(name, str) or name not in FIELD_GROUPS:
-                raise ConfigurationError(
-                    f"fields: unknown field {name!r}; fields are {sorted(FIELD_GROUPS)}, "
-                    f"and with gradients=True {list(_GRADIENT_FIELDS)}")
-        if not fields:
-            raise ConfigurationError("fields must name at least one field")
+        fields = check_fields(fields, gradients)
         self.grid = grid
         self.function = make_function(function)
         self.every = every
